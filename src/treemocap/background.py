@@ -1,0 +1,525 @@
+"""Colour background model: per-pixel Gaussians on intensity-normalized colour, and foreground masks.
+
+Frames are ``(H, W, 3) uint8`` BGR (OpenCV order); masks are ``(H, W) bool``, True on the person.
+
+Model
+-----
+Each pixel keeps a Gaussian (diagonal covariance) of its chromaticity ``(r, g) = (R, G) / I``,
+``I = R + G + B``, and a Gaussian of its intensity ``I`` (0..765), learnt from frames of the
+empty scene after dividing each by its global gain (see below). A pixel of a new frame is
+foreground when
+
+* its chromaticity is further than :attr:`BackgroundConfig.chroma_threshold` in Mahalanobis
+  distance from the background's (the paper's test), or
+* its gain-corrected intensity is more than :attr:`BackgroundConfig.intensity_threshold`
+  standard deviations off and its ratio to the background lies outside
+  ``[shadow_ratio, highlight_ratio]``: a shadow darkens a pixel and keeps its chromaticity, so
+  moderate darkening alone is background.
+
+Under a shadow the chromaticity of a darker pixel is noisier: its chroma variance is scaled by
+``1 / ratio**2`` (sensor noise over a smaller intensity). Where the background or the frame is
+darker than :attr:`BackgroundConfig.dark_intensity`, chromaticity is meaningless and only the
+intensity test is used.
+
+Global gain: an automatic exposure or flickering light scales all intensities. Each frame's
+gain is the median ratio ``I / mean_I`` over pixels on a sparse grid whose chromaticity matches
+the background (candidates for background; a shadow or the person are a minority there),
+clamped to :data:`GAIN_LIMITS`.
+
+Clean-up (:func:`clean_mask`): morphological opening then closing with elliptic kernels, keep
+the largest 8-connected component and any others of at least ``keep_fraction`` of its area,
+then fill holes (4-connected background regions not touching the image border) smaller than
+``max_hole_fraction`` of the silhouette area; larger holes, such as the gap between an arm
+akimbo and the torso, stay.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import cv2
+import numba
+import numpy as np
+
+#: Bounds on the per-frame global gain estimate.
+GAIN_LIMITS = (0.5, 2.0)
+#: Grid step (pixels) of the pixels sampled for the gain estimate.
+GAIN_GRID_STEP = 4
+#: Fewer sampled background candidates than this leave the gain at 1.
+GAIN_MIN_SAMPLES = 32
+
+
+@dataclass(frozen=True)
+class BackgroundConfig:
+    """Thresholds of :class:`BackgroundModel` and :func:`clean_mask`.
+
+    Parameters
+    ----------
+    chroma_threshold : float
+        Mahalanobis distance on ``(r, g)`` above which a pixel is foreground.
+    intensity_threshold : float
+        Standard deviations of intensity a change must also exceed to count.
+    shadow_ratio, highlight_ratio : float
+        Intensity ratios to the background still explained as shadow or highlight.
+    dark_intensity : float
+        ``R + G + B`` below which chromaticity is not used.
+    chroma_std_floor : float
+        Lower bound on the chromaticity standard deviation.
+    intensity_std_floor : float
+        Lower bound on the intensity standard deviation, ``R + G + B`` units.
+    open_radius, close_radius : int
+        Radii (pixels) of the elliptic opening and closing kernels; 0 skips.
+    keep_fraction : float
+        Components with at least this fraction of the largest one's area are kept; 1 keeps
+        the largest only.
+    max_hole_fraction : float
+        Holes smaller than this fraction of the silhouette area are filled.
+    learning_rate : float
+        Rate of :meth:`BackgroundModel.update` at background pixels; 0 (default) freezes the
+        model.
+    """
+
+    chroma_threshold: float = 5.0
+    intensity_threshold: float = 5.0
+    shadow_ratio: float = 0.45
+    highlight_ratio: float = 1.35
+    dark_intensity: float = 60.0
+    chroma_std_floor: float = 0.006
+    intensity_std_floor: float = 6.0
+    open_radius: int = 1
+    close_radius: int = 2
+    keep_fraction: float = 1.0
+    max_hole_fraction: float = 0.02
+    learning_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("chroma_threshold", "intensity_threshold", "chroma_std_floor", "intensity_std_floor"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"BackgroundConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.shadow_ratio <= 1 <= self.highlight_ratio:
+            raise ValueError("BackgroundConfig needs 0 < shadow_ratio <= 1 <= highlight_ratio")
+        if not 0 < self.keep_fraction <= 1 or not 0 <= self.max_hole_fraction or not 0 <= self.learning_rate <= 1:
+            raise ValueError("BackgroundConfig needs keep_fraction in (0, 1], max_hole_fraction >= 0, "
+                             "learning_rate in [0, 1]")
+
+
+def _check_frame(frame: np.ndarray, shape: tuple[int, int] | None = None, name: str = "frame") -> np.ndarray:
+    frame = np.asarray(frame)
+    if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+        raise ValueError(f"{name} must be an (H, W, 3) uint8 BGR image, got {frame.dtype} of shape {frame.shape}")
+    if shape is not None and frame.shape[:2] != shape:
+        raise ValueError(f"{name} is {frame.shape[1]}x{frame.shape[0]} but the background model is "
+                         f"{shape[1]}x{shape[0]} (width x height)")
+    return np.ascontiguousarray(frame)
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+@numba.njit(cache=True)
+def _gain(frame, mean_chroma, inv_var, mean_i, chroma_t2, dark, step, min_samples, lo, hi):  # pragma: no cover
+    H, W = mean_i.shape
+    ratios = np.empty(((H + step - 1) // step) * ((W + step - 1) // step), np.float32)
+    n = 0
+    for r in range(0, H, step):
+        for c in range(0, W, step):
+            b = np.float32(frame[r, c, 0])
+            g = np.float32(frame[r, c, 1])
+            rr = np.float32(frame[r, c, 2])
+            i = b + g + rr
+            mu = mean_i[r, c]
+            if i < dark or mu < dark:
+                continue
+            dr = rr / i - mean_chroma[r, c, 0]
+            dg = g / i - mean_chroma[r, c, 1]
+            if dr * dr * inv_var[r, c, 0] + dg * dg * inv_var[r, c, 1] < chroma_t2:
+                ratios[n] = i / mu
+                n += 1
+    if n < min_samples:
+        return 1.0
+    return min(max(np.median(ratios[:n]), lo), hi)
+
+
+@numba.njit(cache=True)
+def _classify(frame, mean_chroma, inv_var, mean_i, inv_mean_i, inv_std_i, gain, chroma_t2, int_t, shadow,
+              highlight, dark, out):  # pragma: no cover - numba
+    H, W = mean_i.shape
+    one = np.float32(1.0)
+    inv_gain = np.float32(1.0 / gain)
+    dark_bg = np.float32(dark / gain)
+    for r in range(H):
+        for c in range(W):
+            b = np.float32(frame[r, c, 0])
+            g = np.float32(frame[r, c, 1])
+            rr = np.float32(frame[r, c, 2])
+            i = b + g + rr
+            ig = i * inv_gain
+            mu = mean_i[r, c]
+            q = ig * inv_mean_i[r, c]
+            di = (ig - mu) * inv_std_i[r, c]
+            if (q < shadow and di < -int_t) or (q > highlight and di > int_t):
+                out[r, c] = True
+            elif i < dark or mu < dark_bg:
+                out[r, c] = False
+            else:
+                inv = one / i
+                dr = rr * inv - mean_chroma[r, c, 0]
+                dg = g * inv - mean_chroma[r, c, 1]
+                s = min(q, one)
+                out[r, c] = (dr * dr * inv_var[r, c, 0] + dg * dg * inv_var[r, c, 1]) * (s * s) > chroma_t2
+
+
+def _chroma_intensity(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # (..., 3) uint8 BGR -> chroma (..., 2) float32 (r, g) and intensity (...) float32.
+    f = frames.astype(np.float32)
+    i = f.sum(axis=-1)
+    safe = np.maximum(i, 1.0)
+    chroma = np.stack([f[..., 2] / safe, f[..., 1] / safe], axis=-1)
+    chroma[i < 1.0] = 1.0 / 3.0
+    return chroma, i
+
+
+# --------------------------------------------------------------------------- clean-up
+
+
+def _ellipse(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+@numba.njit(cache=True, inline="always")
+def _find(parent, x):  # pragma: no cover - numba
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
+@numba.njit(cache=True)
+def _run_components(mask, value, reach):  # pragma: no cover - numba
+    # Runs of pixels equal to value and their connected components: runs in adjacent rows are
+    # joined when their column ranges, widened by reach (1: 8-connectivity, 0: 4), overlap.
+    # Returns row, start, end, label per run, the component count, and per component its area
+    # and whether it touches the image border.
+    H, W = mask.shape
+    cap = H * ((W + 1) // 2 + 1)
+    row = np.empty(cap, np.int32)
+    start = np.empty(cap, np.int32)
+    end = np.empty(cap, np.int32)
+    parent = np.empty(cap, np.int32)
+    n = 0
+    prev_lo = 0
+    prev_hi = 0
+    for r in range(H):
+        cur_lo = n
+        j = prev_lo
+        c = 0
+        while c < W:
+            if mask[r, c] != value:
+                c += 1
+                continue
+            c0 = c
+            while c < W and mask[r, c] == value:
+                c += 1
+            row[n] = r
+            start[n] = c0
+            end[n] = c
+            parent[n] = n
+            while j < prev_hi and end[j] + reach <= c0:
+                j += 1
+            k = j
+            while k < prev_hi and start[k] < c + reach:
+                a = _find(parent, k)
+                b = _find(parent, n)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+                k += 1
+            n += 1
+        prev_lo, prev_hi = cur_lo, n
+    label = np.empty(n, np.int32)
+    ids = np.full(n, -1, np.int32)
+    m = 0
+    for i in range(n):
+        root = _find(parent, i)
+        if ids[root] < 0:
+            ids[root] = m
+            m += 1
+        label[i] = ids[root]
+    area = np.zeros(m, np.int64)
+    border = np.zeros(m, np.bool_)
+    for i in range(n):
+        area[label[i]] += end[i] - start[i]
+        if row[i] == 0 or row[i] == H - 1 or start[i] == 0 or end[i] == W:
+            border[label[i]] = True
+    return row[:n], start[:n], end[:n], label, m, area, border
+
+
+@numba.njit(cache=True)
+def _select_and_fill(mask, keep_fraction, max_hole_fraction):  # pragma: no cover - numba
+    H, W = mask.shape
+    out = np.zeros((H, W), np.bool_)
+    row, start, end, label, m, area, border = _run_components(mask, 1, 1)
+    if m == 0:
+        return out
+    need = keep_fraction * area.max()
+    total = 0
+    for k in range(m):
+        if area[k] >= need:
+            total += area[k]
+    for i in range(row.size):
+        if area[label[i]] >= need:
+            out[row[i], start[i]:end[i]] = True
+    if max_hole_fraction <= 0:
+        return out
+    row, start, end, label, m, area, border = _run_components(out, False, 0)
+    limit = max_hole_fraction * total
+    for i in range(row.size):
+        k = label[i]
+        if not border[k] and area[k] < limit:
+            out[row[i], start[i]:end[i]] = True
+    return out
+
+
+def clean_mask(mask: np.ndarray, *, config: BackgroundConfig = BackgroundConfig()) -> np.ndarray:
+    """Morphological clean-up of a raw foreground mask (see the module docstring).
+
+    Parameters
+    ----------
+    mask : (H, W) bool ndarray
+    config : BackgroundConfig
+
+    Returns
+    -------
+    (H, W) bool ndarray
+        Empty when ``mask`` has no component left after opening.
+    """
+    mask = np.asarray(mask)
+    if mask.ndim != 2 or mask.dtype != np.bool_:
+        raise ValueError(f"mask must be an (H, W) bool array, got {mask.dtype} of shape {mask.shape}")
+    m = np.ascontiguousarray(mask).view(np.uint8)
+    if config.open_radius > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse(config.open_radius))
+    if config.close_radius > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _ellipse(config.close_radius))
+    return _select_and_fill(m, float(config.keep_fraction), float(config.max_hole_fraction))
+
+
+# --------------------------------------------------------------------------- model
+
+
+class BackgroundModel:
+    """Per-pixel Gaussian colour background model (see the module docstring).
+
+    Parameters
+    ----------
+    config : BackgroundConfig
+
+    Attributes
+    ----------
+    mean_chroma, var_chroma : (H, W, 2) float32 ndarray
+        Mean and (floored) variance of ``(r, g)``.
+    mean_intensity, std_intensity : (H, W) float32 ndarray
+        Mean and (floored) standard deviation of ``R + G + B`` at gain 1.
+    gain : float
+        Global gain of the last frame given to :meth:`apply`.
+    """
+
+    def __init__(self, *, config: BackgroundConfig = BackgroundConfig()) -> None:
+        self.config = config
+        self.mean_chroma: np.ndarray | None = None
+        self.var_chroma: np.ndarray | None = None
+        self.mean_intensity: np.ndarray | None = None
+        self.std_intensity: np.ndarray | None = None
+        self.gain = 1.0
+
+    @classmethod
+    def from_frames(cls, frames, *, config: BackgroundConfig = BackgroundConfig()) -> BackgroundModel:
+        """A model fitted to frames of the empty scene; see :meth:`fit`."""
+        return cls(config=config).fit(frames)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)`` of the frames the model takes."""
+        self._check_fitted()
+        return self.mean_intensity.shape
+
+    def _check_fitted(self) -> None:
+        if self.mean_intensity is None:
+            raise ValueError("the background model is not fitted: call fit(frames) first")
+
+    def fit(self, frames: np.ndarray | Sequence[np.ndarray]) -> BackgroundModel:
+        """Learn the per-pixel Gaussians from frames of the empty scene.
+
+        Parameters
+        ----------
+        frames : (N, H, W, 3) uint8 ndarray or sequence of (H, W, 3) uint8 ndarrays
+            BGR, N >= 1; each frame is divided by its global gain (its median intensity on a
+            grid over the mean of those medians) before the intensity statistics.
+
+        Returns
+        -------
+        BackgroundModel
+            ``self``.
+        """
+        if isinstance(frames, np.ndarray) and frames.ndim == 4:
+            stack = frames
+        else:
+            frames = list(frames)
+            if not frames:
+                raise ValueError("frames must hold at least one background frame")
+            first = _check_frame(frames[0], name="frames[0]")
+            stack = np.stack([_check_frame(f, first.shape[:2], name=f"frames[{k}]") for k, f in enumerate(frames)])
+        if stack.dtype != np.uint8 or stack.ndim != 4 or stack.shape[-1] != 3 or stack.shape[0] < 1:
+            raise ValueError(f"frames must be (N, H, W, 3) uint8 BGR, got {stack.dtype} of shape {stack.shape}")
+        cfg = self.config
+        chroma, intensity = _chroma_intensity(stack)
+        s = GAIN_GRID_STEP
+        medians = np.median(intensity[:, ::s, ::s].reshape(len(stack), -1), axis=1)
+        gains = medians / max(float(medians.mean()), 1.0)
+        gains = np.clip(np.where(gains > 0, gains, 1.0), *GAIN_LIMITS).astype(np.float32)
+        intensity /= gains[:, None, None]
+        self.mean_chroma = chroma.mean(axis=0)
+        self.var_chroma = np.maximum(chroma.var(axis=0), np.float32(cfg.chroma_std_floor**2))
+        self.mean_intensity = np.maximum(intensity.mean(axis=0), np.float32(1.0))
+        self.std_intensity = np.maximum(intensity.std(axis=0), np.float32(cfg.intensity_std_floor))
+        self._refresh()
+        return self
+
+    def _refresh(self) -> None:
+        self._inv_var = np.ascontiguousarray(1.0 / self.var_chroma, dtype=np.float32)
+        self._inv_std = np.ascontiguousarray(1.0 / self.std_intensity, dtype=np.float32)
+        self._inv_mean = np.ascontiguousarray(1.0 / self.mean_intensity, dtype=np.float32)
+        self.mean_chroma = np.ascontiguousarray(self.mean_chroma, dtype=np.float32)
+        self.mean_intensity = np.ascontiguousarray(self.mean_intensity, dtype=np.float32)
+
+    def estimate_gain(self, frame: np.ndarray) -> float:
+        """Global gain of a frame relative to the background (1 = unchanged).
+
+        Parameters
+        ----------
+        frame : (H, W, 3) uint8 ndarray
+
+        Returns
+        -------
+        float
+        """
+        self._check_fitted()
+        frame = _check_frame(frame, self.shape)
+        return self._gain(frame)
+
+    def _gain(self, frame: np.ndarray) -> float:
+        cfg = self.config
+        return float(_gain(frame, self.mean_chroma, self._inv_var, self.mean_intensity,
+                           np.float32(cfg.chroma_threshold**2), np.float32(cfg.dark_intensity),
+                           GAIN_GRID_STEP, GAIN_MIN_SAMPLES, *GAIN_LIMITS))
+
+    def raw_mask(self, frame: np.ndarray) -> np.ndarray:
+        """Per-pixel foreground test, before clean-up; sets :attr:`gain`.
+
+        Parameters
+        ----------
+        frame : (H, W, 3) uint8 ndarray
+            BGR, the model's size.
+
+        Returns
+        -------
+        (H, W) bool ndarray
+        """
+        self._check_fitted()
+        frame = _check_frame(frame, self.shape)
+        cfg = self.config
+        self.gain = self._gain(frame)
+        out = np.empty(self.shape, np.bool_)
+        _classify(frame, self.mean_chroma, self._inv_var, self.mean_intensity, self._inv_mean, self._inv_std,
+                  self.gain, np.float32(cfg.chroma_threshold**2), np.float32(cfg.intensity_threshold),
+                  np.float32(cfg.shadow_ratio), np.float32(cfg.highlight_ratio),
+                  np.float32(cfg.dark_intensity), out)
+        return out
+
+    def apply(self, frame: np.ndarray) -> np.ndarray:
+        """The person's silhouette in a frame.
+
+        Parameters
+        ----------
+        frame : (H, W, 3) uint8 ndarray
+            BGR, the model's size.
+
+        Returns
+        -------
+        (H, W) bool ndarray
+            :meth:`raw_mask` after :func:`clean_mask`.
+        """
+        return clean_mask(self.raw_mask(frame), config=self.config)
+
+    def update(self, frame: np.ndarray, mask: np.ndarray, *, rate: float | None = None) -> None:
+        """Blend a frame into the model at its background pixels (running mean and variance).
+
+        Parameters
+        ----------
+        frame : (H, W, 3) uint8 ndarray
+        mask : (H, W) bool ndarray
+            Foreground of ``frame`` (these pixels are left alone).
+        rate : float, optional
+            Learning rate in [0, 1]; :attr:`BackgroundConfig.learning_rate` by default, and
+            0 does nothing. The frame's intensity is divided by its estimated gain first.
+        """
+        self._check_fitted()
+        frame = _check_frame(frame, self.shape)
+        mask = np.asarray(mask)
+        if mask.shape != self.shape or mask.dtype != np.bool_:
+            raise ValueError(f"mask must be a {self.shape} bool array, got {mask.dtype} of shape {mask.shape}")
+        rho = self.config.learning_rate if rate is None else float(rate)
+        if not 0 <= rho <= 1:
+            raise ValueError(f"rate must be in [0, 1], got {rho!r}")
+        if rho == 0:
+            return
+        cfg = self.config
+        chroma, intensity = _chroma_intensity(frame)
+        intensity /= np.float32(self._gain(frame))
+        w = np.where(mask, 0.0, rho).astype(np.float32)
+        dc = chroma - self.mean_chroma
+        self.mean_chroma = self.mean_chroma + w[..., None] * dc
+        self.var_chroma = np.maximum((1 - w[..., None]) * self.var_chroma + w[..., None] * dc * dc,
+                                     np.float32(cfg.chroma_std_floor**2))
+        di = intensity - self.mean_intensity
+        self.mean_intensity = np.maximum(self.mean_intensity + w * di, np.float32(1.0))
+        var_i = (1 - w) * self.std_intensity**2 + w * di * di
+        self.std_intensity = np.maximum(np.sqrt(var_i), np.float32(cfg.intensity_std_floor))
+        self._refresh()
+
+
+def mog2_masks(bg_frames, frames, *, config: BackgroundConfig = BackgroundConfig(),
+               var_threshold: float = 16.0, detect_shadows: bool = True) -> np.ndarray:
+    """OpenCV MOG2 masks for comparison, trained on the same background frames.
+
+    MOG2 learns from ``bg_frames`` (history = their number), is then frozen (learning rate 0)
+    for ``frames``; shadow pixels count as background; the masks get the same
+    :func:`clean_mask` as :meth:`BackgroundModel.apply`.
+
+    Parameters
+    ----------
+    bg_frames : (N, H, W, 3) uint8 ndarray or sequence of (H, W, 3) uint8 ndarrays
+    frames : (M, H, W, 3) uint8 ndarray or sequence of (H, W, 3) uint8 ndarrays
+    config : BackgroundConfig
+        For the clean-up.
+    var_threshold : float
+        MOG2's squared Mahalanobis threshold.
+    detect_shadows : bool
+
+    Returns
+    -------
+    (M, H, W) bool ndarray
+    """
+    bg_frames, frames = list(bg_frames), list(frames)
+    if not bg_frames:
+        raise ValueError("bg_frames must hold at least one frame")
+    shape = _check_frame(bg_frames[0], name="bg_frames[0]").shape[:2]
+    mog = cv2.createBackgroundSubtractorMOG2(history=len(bg_frames), varThreshold=var_threshold,
+                                             detectShadows=detect_shadows)
+    for k, f in enumerate(bg_frames):
+        mog.apply(_check_frame(f, shape, name=f"bg_frames[{k}]"), learningRate=-1)
+    out = np.zeros((len(frames), *shape), np.bool_)
+    for k, f in enumerate(frames):
+        fg = mog.apply(_check_frame(f, shape, name=f"frames[{k}]"), learningRate=0)
+        out[k] = clean_mask(fg == 255, config=config)
+    return out

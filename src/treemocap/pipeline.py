@@ -1,0 +1,268 @@
+"""The whole ``track`` job: frame source -> background model -> tracker -> POSES.jsonl, BVH, overlay."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from .background import BackgroundModel
+from .body import BodyModel, get_body, select_body
+from .camera import Camera, default_camera
+from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
+from .tracker import Tracker, TrackerConfig, estimate_height
+from .tree import TRACK_RESOLUTION, TreeConfig, get_tree
+from .video import VideoWriter, iter_frames, open_source, read_background, to_bgr
+
+log = logging.getLogger(__name__)
+
+#: Frames used by ``--subject auto`` to measure the subject.
+AUTO_SUBJECT_FRAMES = 45
+
+
+@dataclass(frozen=True)
+class TrackJob:
+    """What ``treemocap track`` was asked to do (see the contract)."""
+
+    input: str
+    out: Path
+    background: str | None = None
+    background_frames: int | None = None
+    camera: Path | None = None
+    subject: str | None = None
+    body: str | None = None
+    bvh: Path | None = None
+    overlay: Path | None = None
+    show: bool = False
+    silhouettes: bool = False
+    fps: float | None = None
+    mocap: Path | None = None
+    max_frames: int | None = None
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    tree: TreeConfig = field(default_factory=TreeConfig)
+
+
+@dataclass
+class TrackSummary:
+    frames: int
+    tracked: int
+    body_id: str
+    timing: list
+    tree_path: Path
+
+
+def parse_subject(spec: str) -> dict[str, float] | None:
+    """``"height=1.72,chest=0.92,weight=65"`` -> dict; ``"auto"`` -> None."""
+    if spec.strip().lower() == "auto":
+        return None
+    out: dict[str, float] = {}
+    for part in spec.split(","):
+        key, sep, val = part.partition("=")
+        key = key.strip().lower()
+        if not sep or key not in ("height", "chest", "weight"):
+            raise ValueError(f"--subject: expected height=..,chest=..,weight=.. or auto, got {part!r}")
+        try:
+            out[key] = float(val)
+        except ValueError:
+            raise ValueError(f"--subject: {key} must be a number, got {val!r}") from None
+        if not out[key] > 0:
+            raise ValueError(f"--subject: {key} must be positive")
+    if out.get("height", 1.7) > 3.0:
+        raise ValueError("--subject: height is in metres (e.g. height=1.72)")
+    if out.get("chest", 0.9) > 3.0:
+        raise ValueError("--subject: chest is in metres (e.g. chest=0.92)")
+    return out
+
+
+def _small(frame: np.ndarray) -> np.ndarray:
+    return cv2.resize(frame, TRACK_RESOLUTION, interpolation=cv2.INTER_AREA)
+
+
+def _mask_of(frame: np.ndarray) -> np.ndarray:
+    m = frame if frame.ndim == 2 else frame.max(axis=2)
+    return cv2.resize((m > 0).astype(np.uint8) * 255, TRACK_RESOLUTION, interpolation=cv2.INTER_AREA) > 127
+
+
+class _Display:
+    """A live pygame window (``--show``)."""
+
+    def __init__(self) -> None:
+        try:
+            import pygame
+        except ImportError:
+            raise ValueError("--show needs pygame: pip install 'treemocap[game]'") from None
+        self.pg = pygame
+        pygame.init()
+        self.screen = None
+
+    def show(self, bgr: np.ndarray) -> bool:
+        pg = self.pg
+        if self.screen is None:
+            self.screen = pg.display.set_mode((bgr.shape[1], bgr.shape[0]))
+            pg.display.set_caption("treemocap")
+        surf = pg.surfarray.make_surface(np.ascontiguousarray(bgr[:, :, ::-1].swapaxes(0, 1)))
+        self.screen.blit(surf, (0, 0))
+        pg.display.flip()
+        for ev in pg.event.get():
+            if ev.type == pg.QUIT or (ev.type == pg.KEYDOWN and ev.key in (pg.K_ESCAPE, pg.K_q)):
+                return False
+        return True
+
+    def close(self) -> None:
+        self.pg.quit()
+
+
+def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None = None,
+              on_frame: Callable | None = None) -> TrackSummary:
+    """Run a tracking job end to end; every POSES.jsonl line is flushed as it is done.
+
+    Raises
+    ------
+    ValueError
+        For bad input, naming the file, field or frame.
+    """
+    if job.background is None and not job.background_frames and not job.silhouettes:
+        raise ValueError("give --background BG or --background-frames N (or --silhouettes)")
+    src = open_source(job.input, fps=job.fps, masks=job.silhouettes)
+    fps = src.fps
+    frames_iter = iter_frames(src)
+    try:
+        first = next(frames_iter)
+    except StopIteration:
+        raise ValueError(f"{job.input}: no frames") from None
+    h, w = first.shape[:2]
+    if job.camera is not None:
+        camera = Camera.load(job.camera)
+        if (camera.width, camera.height) != (w, h):
+            if abs(camera.width / camera.height - w / h) > 0.01:
+                raise ValueError(f"{job.camera}: camera is {camera.width}x{camera.height} but "
+                                 f"{job.input} frames are {w}x{h}")
+            camera = camera.scaled(w, h)
+    else:
+        camera = default_camera(w, h)
+
+    pending = [first]
+    n_skip = 0
+    bg = None
+    if not job.silhouettes:
+        if job.background_frames:
+            n = int(job.background_frames)
+            bg_frames = [to_bgr(first, source=f"{job.input} frame 0")]
+            for f in frames_iter:
+                if len(bg_frames) >= n:
+                    pending = [f]
+                    break
+                bg_frames.append(to_bgr(f, source=f"{job.input} frame {len(bg_frames)}"))
+            else:
+                pending = []
+            n_skip = len(bg_frames)
+        else:
+            bg_frames = read_background(job.background)
+            for i, b in enumerate(bg_frames):
+                if b.shape[:2] != (h, w):
+                    raise ValueError(f"{job.background}: background frame {i} is {b.shape[1]}x{b.shape[0]}, "
+                                     f"input is {w}x{h}")
+        bg = BackgroundModel.from_frames(np.stack([_small(to_bgr(b, source=str(job.background)))
+                                                   for b in bg_frames]))
+
+    def masks_of(frame: np.ndarray, idx: int) -> np.ndarray:
+        if frame.shape[:2] != (h, w):
+            raise ValueError(f"{job.input}: frame {idx} is {frame.shape[1]}x{frame.shape[0]}, expected {w}x{h}")
+        if job.silhouettes:
+            return _mask_of(frame)
+        return bg.apply(_small(to_bgr(frame, source=f"{job.input} frame {idx}")))
+
+    body = _choose_body(job, camera, pending, frames_iter, masks_of, n_skip)
+    tree, tree_path = get_tree(body, camera, mocap_dir=job.mocap, config=job.tree, progress=progress)
+    tracker = Tracker(tree, camera, job.tracker)
+
+    out = JsonlWriter(job.out)
+    bvh = BvhCollector(job.bvh, body, fps) if job.bvh else None
+    overlay = VideoWriter(Path(job.overlay), fps) if job.overlay else None
+    display = _Display() if job.show else None
+    ms: dict[str, list[float]] = {"capture": [], "silhouette": [], "pose": [], "total": []}
+    n_frames = n_tracked = 0
+    try:
+        from .tracker import FrameResult
+
+        for i in range(n_skip):
+            r = FrameResult(i, i / fps)
+            out.write(r)
+            if bvh:
+                bvh.add(None)
+            n_frames += 1
+        idx = n_skip
+        stream = iter(pending)
+        t_prev = time.perf_counter()
+        while job.max_frames is None or idx < job.max_frames:
+            t0 = time.perf_counter()
+            frame = next(stream, None)
+            if frame is None:
+                frame = next(frames_iter, None)
+            if frame is None:
+                break
+            t1 = time.perf_counter()
+            mask = masks_of(frame, idx)
+            t2 = time.perf_counter()
+            res = tracker.process_mask(mask, idx, idx / fps)
+            t3 = time.perf_counter()
+            res.ms = {"capture": (t1 - t0) * 1e3, "silhouette": (t2 - t1) * 1e3,
+                      "pose": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
+            for k, v in res.ms.items():
+                ms[k].append(v)
+            out.write(res)
+            if bvh:
+                bvh.add(res.pose)
+            n_tracked += res.joints_3d is not None
+            if overlay or display:
+                now = time.perf_counter()
+                fps_now = 1.0 / max(now - t_prev, 1e-6)
+                t_prev = now
+                img = draw_overlay(to_bgr(frame), res, body, camera, fps=fps_now if display else None)
+                if overlay:
+                    overlay.write(img)
+                if display and not display.show(img):
+                    break
+            if on_frame:
+                on_frame(res)
+            n_frames += 1
+            idx += 1
+    finally:
+        out.close()
+        if bvh:
+            bvh.close()
+        if overlay:
+            overlay.release()
+        if display:
+            display.close()
+        src.release()
+    return TrackSummary(n_frames, n_tracked, body.id, timing_table(ms), tree_path)
+
+
+def _choose_body(job: TrackJob, camera: Camera, pending: list, frames_iter, masks_of, n_skip: int) -> BodyModel:
+    if job.body:
+        if job.subject:
+            raise ValueError("give --subject or --body, not both")
+        return get_body(job.body)
+    spec = parse_subject(job.subject) if job.subject else {}
+    if spec:
+        return select_body(**spec)
+    if job.subject is None:
+        return select_body(height=1.70)
+    # auto: measure the subject on the first frames (kept for tracking)
+    for f in frames_iter:
+        pending.append(f)
+        if len(pending) >= AUTO_SUBJECT_FRAMES:
+            break
+    masks = [masks_of(f, n_skip + i) for i, f in enumerate(pending)]
+    height = estimate_height(masks, camera)
+    if height is None or not 0.8 < height < 2.3:
+        log.warning("--subject auto: could not measure the subject; using a 1.70 m model")
+        height = 1.70
+    log.info("--subject auto: measured height %.2f m", height)
+    return select_body(height=height)

@@ -1,0 +1,359 @@
+"""Silhouettes and part-label images of posed body models through a pinhole camera.
+
+Images are ``(H, W)`` arrays indexed ``[row, col]``: ``uint8`` part labels (0 = background,
+``1 + body.PARTS.index(part)`` otherwise), ``bool`` silhouettes, ``float32`` depth in metres.
+
+Convention
+----------
+Pixel centres sit at integer coordinates (OpenCV): pixel ``[v, u]`` covers ``[u - 0.5, u + 0.5]
+x [v - 0.5, v + 0.5]``. A pixel belongs to a triangle when its centre lies inside the projected
+triangle; a centre exactly on an edge belongs to it only for a top or left edge (the
+Direct3D/OpenGL top-left rule), so triangles sharing an edge never both claim a pixel and a
+mesh's silhouette has no cracks. Depth is the camera-frame z (not the ray length); it is
+interpolated perspective-correctly (``1/z`` is linear in the image), and the nearest surface
+wins. Back faces (seen from behind their outward normal) are culled: the meshes are closed, so
+the front faces cover every silhouette pixel. Points at or behind the near plane
+(:data:`NEAR_M`) are refused with ``ValueError`` rather than clipped.
+
+Rendering a silhouette runs the same rasteriser without the depth test. The renderer works
+at any camera size: the tree's pyramid renders at 320 x 240 and downsamples with
+:func:`treemocap.silhouette.pyramid`, or renders directly at ``camera.scaled(w, h)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .body import N_PARTS, BodyModel
+from .camera import Camera
+from .skeleton import forward_kinematics
+
+#: Points nearer than this to the camera plane (camera-frame z, metres) are refused.
+NEAR_M = 0.05
+
+
+@numba.njit(cache=True, inline="always")
+def _covers(e, top_left):  # pragma: no cover - numba
+    """Whether an edge function value admits a pixel centre (top-left rule on ties)."""
+    return e > 0.0 or (e == 0.0 and top_left)
+
+
+@numba.njit(cache=True, inline="always")
+def _inside(a0, r0, tl0, a1, r1, tl1, a2, r2, tl2, u):  # pragma: no cover - numba
+    return (_covers(a0 * u + r0, tl0) and _covers(a1 * u + r1, tl1)
+            and _covers(a2 * u + r2, tl2))
+
+
+@numba.njit(cache=True, inline="always")
+def _edge_bound(a, r, top_left, lo, hi):  # pragma: no cover - numba
+    """Narrow a row's pixel span [lo, hi] (floats) to where a * u + r admits a centre, to +-1."""
+    if a > 0.0:
+        lo = max(lo, math.ceil(-r / a))
+    elif a < 0.0:
+        hi = min(hi, math.ceil(-r / a) - 1.0)
+    elif not _covers(r, top_left):
+        hi = lo - 1.0
+    return lo, hi
+
+
+@numba.njit(cache=True)
+def _rasterize(xs, ys, iz, tris, tri_label, vnormals, depth_test, write_normals,
+               zbuf, labels, normals_out):  # pragma: no cover - numba
+    """Rasterise one image in place. ``iz`` is 1/z per vertex; ``zbuf`` holds 1/z (0 = empty).
+
+    Each row of a triangle's bounding box gets its pixel span from the three edge lines, then
+    the span ends are checked with the exact per-pixel test, so the result is that of
+    testing every pixel centre.
+    """
+    h, w = labels.shape
+    for t in range(tris.shape[0]):
+        i0, i1, i2 = tris[t, 0], tris[t, 1], tris[t, 2]
+        x0, y0, x1, y1, x2, y2 = xs[i0], ys[i0], xs[i1], ys[i1], xs[i2], ys[i2]
+        area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+        if area >= 0.0:  # back-facing or degenerate (front faces have area < 0 with y down)
+            continue
+        # Swap to positive area: edges (a -> b) then have the inside on E > 0.
+        i1, i2 = i2, i1
+        x1, y1, x2, y2 = x2, y2, x1, y1
+        area = -area
+        umin = max(int(math.ceil(min(x0, min(x1, x2)))), 0)
+        umax = min(int(math.floor(max(x0, max(x1, x2)))), w - 1)
+        vmin = max(int(math.ceil(min(y0, min(y1, y2)))), 0)
+        vmax = min(int(math.floor(max(y0, max(y1, y2)))), h - 1)
+        if umin > umax or vmin > vmax:
+            continue
+        # Edge k is opposite vertex k: E_k(u, v) = a_k * u + b_k * v + c_k.
+        a0, b0 = y1 - y2, x2 - x1
+        a1, b1 = y2 - y0, x0 - x2
+        a2, b2 = y0 - y1, x1 - x0
+        c0 = -(a0 * x1 + b0 * y1)
+        c1 = -(a1 * x2 + b1 * y2)
+        c2 = -(a2 * x0 + b2 * y0)
+        # Top or left edges (inside to the right of or below them) own the centres on them.
+        tl0 = a0 > 0.0 or (a0 == 0.0 and b0 > 0.0)
+        tl1 = a1 > 0.0 or (a1 == 0.0 and b1 > 0.0)
+        tl2 = a2 > 0.0 or (a2 == 0.0 and b2 > 0.0)
+        inv_area = 1.0 / area
+        lab = tri_label[t]
+        for v in range(vmin, vmax + 1):
+            r0, r1, r2 = b0 * v + c0, b1 * v + c1, b2 * v + c2
+            flo, fhi = _edge_bound(a0, r0, tl0, float(umin), float(umax))
+            flo, fhi = _edge_bound(a1, r1, tl1, flo, fhi)
+            flo, fhi = _edge_bound(a2, r2, tl2, flo, fhi)
+            if flo > fhi + 2.0:
+                continue
+            lo, hi = max(int(flo) - 1, umin), min(int(fhi) + 1, umax)
+            while lo <= hi and not _inside(a0, r0, tl0, a1, r1, tl1, a2, r2, tl2, lo):
+                lo += 1
+            while hi >= lo and not _inside(a0, r0, tl0, a1, r1, tl1, a2, r2, tl2, hi):
+                hi -= 1
+            if not depth_test:
+                labels[v, lo:hi + 1] = lab
+                continue
+            for u in range(lo, hi + 1):
+                l0 = (a0 * u + r0) * inv_area
+                l1 = (a1 * u + r1) * inv_area
+                l2 = (a2 * u + r2) * inv_area
+                z = l0 * iz[i0] + l1 * iz[i1] + l2 * iz[i2]
+                if z <= zbuf[v, u]:
+                    continue
+                zbuf[v, u] = z
+                labels[v, u] = lab
+                if write_normals:
+                    w0, w1, w2 = l0 * iz[i0], l1 * iz[i1], l2 * iz[i2]
+                    n0 = w0 * vnormals[i0, 0] + w1 * vnormals[i1, 0] + w2 * vnormals[i2, 0]
+                    n1 = w0 * vnormals[i0, 1] + w1 * vnormals[i1, 1] + w2 * vnormals[i2, 1]
+                    n2 = w0 * vnormals[i0, 2] + w1 * vnormals[i1, 2] + w2 * vnormals[i2, 2]
+                    s = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+                    normals_out[v, u, 0] = n0 * s
+                    normals_out[v, u, 1] = n1 * s
+                    normals_out[v, u, 2] = n2 * s
+
+
+@numba.njit(cache=True)
+def _project(pc, fx, fy, cx, cy, near, xs, ys, iz):  # pragma: no cover - numba
+    """Camera-frame points -> pixels and 1/z; False if any point is nearer than ``near``."""
+    for k in range(pc.shape[0]):
+        z = pc[k, 2]
+        if not z > near:
+            return False
+        r = 1.0 / z
+        xs[k] = fx * pc[k, 0] * r + cx
+        ys[k] = fy * pc[k, 1] * r + cy
+        iz[k] = r
+    return True
+
+
+@numba.njit(cache=True)
+def _render_batch(local, vjoint, tris, tri_label, pos, rot, rc, tc, fx, fy, cx, cy, near,
+                  depth_test, out):  # pragma: no cover - numba
+    """Pose, project and rasterise N images into ``out``; returns the first bad pose or -1."""
+    n_v = local.shape[0]
+    h, w = out.shape[1], out.shape[2]
+    pc = np.empty((n_v, 3))
+    xs, ys, iz = np.empty(n_v), np.empty(n_v), np.empty(n_v)
+    zbuf = np.zeros((h, w)) if depth_test else np.zeros((1, 1))
+    no_normals = np.zeros((1, 3))
+    no_normal_img = np.zeros((1, 1, 3), dtype=np.float32)
+    # M = Rc @ R_joint and q = Rc @ p_joint + tc, per point, so Xc = M @ local + q.
+    m = np.empty((rot.shape[1], 3, 3))
+    q = np.empty((rot.shape[1], 3))
+    for i in range(pos.shape[0]):
+        for j in range(rot.shape[1]):
+            for a in range(3):
+                acc = tc[a]
+                for b in range(3):
+                    acc += rc[a, b] * pos[i, j, b]
+                    s = 0.0
+                    for c in range(3):
+                        s += rc[a, c] * rot[i, j, c, b]
+                    m[j, a, b] = s
+                q[j, a] = acc
+        for k in range(n_v):
+            j = vjoint[k]
+            for a in range(3):
+                pc[k, a] = (m[j, a, 0] * local[k, 0] + m[j, a, 1] * local[k, 1]
+                            + m[j, a, 2] * local[k, 2] + q[j, a])
+        if not _project(pc, fx, fy, cx, cy, near, xs, ys, iz):
+            return i
+        if depth_test:
+            zbuf[:, :] = 0.0
+        _rasterize(xs, ys, iz, tris, tri_label, no_normals, depth_test, False, zbuf, out[i],
+                   no_normal_img)
+    return -1
+
+
+def _check_poses(poses: np.ndarray) -> np.ndarray:
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 78:
+        raise ValueError(f"poses must have shape (N, 78), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("poses must be finite")
+    return p
+
+
+def _render(body: BodyModel, poses: np.ndarray, camera: Camera, depth_test: bool) -> np.ndarray:
+    p = _check_poses(poses)
+    pos, rot = forward_kinematics(body.skeleton, p)
+    out = np.zeros((p.shape[0], camera.height, camera.width), dtype=np.uint8)
+    labels = body.triangle_part if depth_test else np.ones(body.n_triangles, dtype=np.uint8)
+    bad = _render_batch(body.vertices_local, body.vertex_joint, body.triangles, labels, pos, rot,
+                        camera.R, camera.t, camera.fx, camera.fy, camera.cx, camera.cy, NEAR_M,
+                        depth_test, out)
+    if bad >= 0:
+        raise ValueError(f"poses[{bad}]: the body reaches behind the camera's near plane "
+                         f"(z <= {NEAR_M} m in the camera frame)")
+    return out
+
+
+def render_labels(body: BodyModel, poses: np.ndarray, camera: Camera) -> np.ndarray:
+    """Part-label images: at each pixel the label of the nearest part.
+
+    Parameters
+    ----------
+    body : BodyModel
+    poses : (N, 78) float ndarray
+    camera : Camera
+
+    Returns
+    -------
+    (N, H, W) uint8 ndarray
+        0 for background, ``1 + PARTS.index(part)`` otherwise.
+    """
+    return _render(body, poses, camera, True)
+
+
+def render_silhouettes(body: BodyModel, poses: np.ndarray, camera: Camera) -> np.ndarray:
+    """Silhouette masks of the posed body.
+
+    Parameters
+    ----------
+    body : BodyModel
+    poses : (N, 78) float ndarray
+    camera : Camera
+
+    Returns
+    -------
+    (N, H, W) bool ndarray
+    """
+    return _render(body, poses, camera, False).view(bool)
+
+
+def rasterize(points_cam: np.ndarray, triangles: np.ndarray, triangle_label: np.ndarray,
+              camera: Camera, *, normals_cam: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Rasterise one closed mesh given in the camera frame (the renderer's core, for any mesh).
+
+    Parameters
+    ----------
+    points_cam : (V, 3) float ndarray
+        Vertices in camera-frame metres (OpenCV axes); only the intrinsics of ``camera`` are used.
+    triangles : (T, 3) int ndarray
+        Outward-facing (counter-clockwise seen from outside).
+    triangle_label : (T,) uint8 ndarray
+        Label written for each triangle (non-zero).
+    camera : Camera
+    normals_cam : (V, 3) float ndarray, optional
+        Vertex normals in the camera frame; if given, interpolated per pixel.
+
+    Returns
+    -------
+    labels : (H, W) uint8 ndarray
+    depth : (H, W) float32 ndarray
+        Camera-frame z in metres, ``inf`` on the background.
+    normals : (H, W, 3) float32 ndarray or None
+        Unit normals (zero on the background), if ``normals_cam`` was given.
+    """
+    pc = np.ascontiguousarray(points_cam, dtype=np.float64)
+    if pc.ndim != 2 or pc.shape[1] != 3:
+        raise ValueError(f"points_cam must have shape (V, 3), got {pc.shape}")
+    tris = np.ascontiguousarray(triangles, dtype=np.int64)
+    if tris.ndim != 2 or tris.shape[1] != 3 or (tris.size and (tris.min() < 0 or tris.max() >= len(pc))):
+        raise ValueError("triangles must be (T, 3) indices into points_cam")
+    lab = np.ascontiguousarray(triangle_label, dtype=np.uint8)
+    if lab.shape != (len(tris),):
+        raise ValueError(f"triangle_label must have shape ({len(tris)},), got {lab.shape}")
+    n = len(pc)
+    xs, ys, iz = np.empty(n), np.empty(n), np.empty(n)
+    if not _project(pc, camera.fx, camera.fy, camera.cx, camera.cy, NEAR_M, xs, ys, iz):
+        raise ValueError(f"points_cam: points at z <= {NEAR_M} m (behind the near plane)")
+    h, w = camera.height, camera.width
+    labels = np.zeros((h, w), dtype=np.uint8)
+    zbuf = np.zeros((h, w))
+    want = normals_cam is not None
+    vn = np.ascontiguousarray(normals_cam, dtype=np.float64) if want else np.zeros((1, 3))
+    if want and vn.shape != pc.shape:
+        raise ValueError(f"normals_cam must have shape {pc.shape}, got {vn.shape}")
+    nimg = np.zeros((h, w, 3) if want else (1, 1, 3), dtype=np.float32)
+    _rasterize(xs, ys, iz, tris, lab, vn, True, want, zbuf, labels, nimg)
+    with np.errstate(divide="ignore"):
+        depth = np.where(zbuf > 0, 1.0 / zbuf, np.inf).astype(np.float32)
+    return labels, depth, nimg if want else None
+
+
+def render_buffers(body: BodyModel, pose: np.ndarray, camera: Camera
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Labels, depth and normals of one posed body, for shading a synthetic person.
+
+    Parameters
+    ----------
+    body : BodyModel
+    pose : (78,) float ndarray
+    camera : Camera
+
+    Returns
+    -------
+    labels : (H, W) uint8 ndarray
+    depth : (H, W) float32 ndarray
+        Camera-frame z in metres, ``inf`` on the background.
+    normals : (H, W, 3) float32 ndarray
+        Camera-frame unit normals (interpolated vertex normals), zero on the background.
+    """
+    p = _check_poses(np.asarray(pose, dtype=np.float64).reshape(1, -1))
+    pos, rot = forward_kinematics(body.skeleton, p[0])
+    j = body.vertex_joint
+    world = np.einsum("vab,vb->va", rot[j], body.vertices_local) + pos[j]
+    normals = np.einsum("vab,vb->va", rot[j], body.normals_local)
+    pc = camera.world_to_camera(world)
+    if not pc[:, 2].min() > NEAR_M:
+        raise ValueError(f"pose: the body reaches behind the camera's near plane "
+                         f"(z <= {NEAR_M} m in the camera frame)")
+    return rasterize(pc, body.triangles, body.triangle_part, camera, normals_cam=normals @ camera.R.T)
+
+
+def occluded_parts(labels: np.ndarray, *, visible_parts: np.ndarray | None = None) -> np.ndarray:
+    """Which parts no pixel shows.
+
+    Parameters
+    ----------
+    labels : (N, H, W) or (H, W) uint8 ndarray
+        Part-label images (:func:`render_labels`).
+    visible_parts : (N, 14) bool ndarray, optional
+        Parts that would be in view unoccluded (e.g. not cut off by the image border); parts
+        outside it are never reported. Default: all parts.
+
+    Returns
+    -------
+    (N, 14) or (14,) bool ndarray
+        ``True`` where part ``k`` (label ``k + 1``) has no pixel.
+    """
+    lab = np.asarray(labels)
+    single = lab.ndim == 2
+    lab = lab.reshape((1,) + lab.shape) if single else lab
+    if lab.ndim != 3:
+        raise ValueError(f"labels must have shape (N, H, W) or (H, W), got {np.shape(labels)}")
+    n = lab.shape[0]
+    if lab.size and lab.max() > N_PARTS:
+        raise ValueError(f"labels must be in 0..{N_PARTS}, got {lab.max()}")
+    keys = lab.reshape(n, -1).astype(np.int64) + (N_PARTS + 1) * np.arange(n)[:, None]
+    counts = np.bincount(keys.ravel(), minlength=n * (N_PARTS + 1)).reshape(n, N_PARTS + 1)
+    occ = counts[:, 1:] == 0
+    if visible_parts is not None:
+        vis = np.asarray(visible_parts, dtype=bool)
+        if vis.shape != occ.shape:
+            raise ValueError(f"visible_parts must have shape {occ.shape}, got {vis.shape}")
+        occ &= vis
+    return occ[0] if single else occ

@@ -1,0 +1,374 @@
+"""Per-frame tracking: frame -> silhouette -> canonical alignment -> tree filter -> 3D pose.
+
+Alignment
+---------
+Tree silhouettes are rendered with the subject above the canonical ground point ``anchor``
+(see :mod:`treemocap.tree`). Each observed silhouette is warped into that placement: its
+lowest pixel is taken as the body's lowest point on the ground plane, which with the
+camera gives the subject's ground position ``G`` (corrected by the previous pose's lowest
+point relative to its root), and a person at camera depth ``z`` looks like the canonical one
+scaled by ``z0 / z`` about their ground point. The remaining misalignment is searched as
+image offsets per node, coarse to fine. The reported root is ``G`` plus the found offset,
+and the pose is turned by the difference between the viewing directions from ``G`` and
+from ``anchor``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .body import PARTS
+from .camera import Camera
+from .filter import FilterConfig, TreeFilter, occlusion_sigma
+from .silhouette import DistanceConfig, distances, frame_weights
+from .skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
+from .tree import TRACK_RESOLUTION, PoseTree, foot_pixels
+
+log = logging.getLogger(__name__)
+
+#: Which body part each contract joint belongs to (for occlusion), and the joints whose
+#: uncertainty follows it (eq. 9 inflates the variance of everything the part moves).
+JOINT_PART = {
+    "pelvis": "torso", "neck": "torso", "head": "head",
+    "left_shoulder": "l_upper_arm", "left_elbow": "l_forearm", "left_wrist": "l_hand",
+    "right_shoulder": "r_upper_arm", "right_elbow": "r_forearm", "right_wrist": "r_hand",
+    "left_hip": "l_thigh", "left_knee": "l_shin", "left_ankle": "l_foot",
+    "right_hip": "r_thigh", "right_knee": "r_shin", "right_ankle": "r_foot",
+}
+_PART_MOVES = {
+    "l_upper_arm": ("left_elbow", "left_wrist"), "l_forearm": ("left_wrist",),
+    "r_upper_arm": ("right_elbow", "right_wrist"), "r_forearm": ("right_wrist",),
+    "l_thigh": ("left_knee", "left_ankle"), "l_shin": ("left_ankle",),
+    "r_thigh": ("right_knee", "right_ankle"), "r_shin": ("right_ankle",),
+    "head": ("head",), "l_hand": ("left_wrist",), "r_hand": ("right_wrist",),
+    "l_foot": ("left_ankle",), "r_foot": ("right_ankle",), "torso": (),
+}
+
+
+def _part_bits_to_joints() -> tuple[np.ndarray, np.ndarray]:
+    """(14, 15) bool: contract joints in each part; joints whose motion each part drives."""
+    own = np.zeros((len(PARTS), len(CONTRACT_NAMES)), bool)
+    moved = np.zeros_like(own)
+    for j, name in enumerate(CONTRACT_NAMES):
+        own[PARTS.index(JOINT_PART[name]), j] = True
+    for p, part in enumerate(PARTS):
+        for name in _PART_MOVES[part]:
+            moved[p, CONTRACT_NAMES.index(name)] = True
+    return own, moved
+
+
+_OWN, _MOVED = _part_bits_to_joints()
+
+
+def occluded_mask(bits: int) -> tuple[np.ndarray, np.ndarray]:
+    """Occluded contract joints from a part bitmask: (joints in hidden parts, joints to inflate)."""
+    hidden = np.array([(bits >> p) & 1 for p in range(len(PARTS))], bool)
+    return _OWN[hidden].any(axis=0), (_MOVED[hidden].any(axis=0) | _OWN[hidden].any(axis=0))
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Tracking options.
+
+    Attributes
+    ----------
+    distance : str
+        Silhouette distance: "nwxor", "wxor" or "xor".
+    dynamics : str
+        "occlusion" (eq. 9 with ``filter.occlusion_factor``) or "plain" (DM1).
+    filter : FilterConfig
+    sigma_rel : float
+        Likelihood width as a fraction of the frame's best distance at each level (the
+        paper's experimentally set sigma, made independent of level and distance kind).
+    offset_radius : (int, int, int)
+        Offsets searched per node at each level, pixels of the level (top around 0, lower
+        levels around twice the parent's best).
+    min_area : float
+        Fewest foreground pixels, as a fraction of the 320x240 image, to count as a person.
+    frontal_bias : float
+        Concentration of the uniform prior towards facing the camera (0 = uniform).
+    """
+
+    distance: str = "nwxor"
+    dynamics: str = "occlusion"
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    sigma_rel: float = 0.12
+    offset_radius: tuple[int, int, int] = (2, 1, 1)
+    min_area: float = 0.004
+    frontal_bias: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.distance not in ("nwxor", "wxor", "xor"):
+            raise ValueError(f"distance must be nwxor, wxor or xor, got {self.distance!r}")
+        if self.dynamics not in ("occlusion", "plain"):
+            raise ValueError(f"dynamics must be occlusion or plain, got {self.dynamics!r}")
+
+
+def _grid(r: int) -> np.ndarray:
+    g = np.arange(-r, r + 1)
+    return np.stack(np.meshgrid(g, g), -1).reshape(-1, 2).astype(np.int64)
+
+
+def _forward_yaw(joints: np.ndarray) -> np.ndarray:
+    """(N, 15, 3) joints -> (N,) heading of the body's front, radians (0 = facing +z)."""
+    i = {n: k for k, n in enumerate(CONTRACT_NAMES)}
+    left = (joints[:, i["left_hip"]] - joints[:, i["right_hip"]]
+            + joints[:, i["left_shoulder"]] - joints[:, i["right_shoulder"]])
+    # forward = left x up
+    fx, fz = -left[:, 2], left[:, 0]
+    return np.arctan2(fx, fz)
+
+
+class _TreeView:
+    """The tree as the filter sees it: per-level node features, children and spread."""
+
+    def __init__(self, tree: PoseTree, frontal_bias: float) -> None:
+        self.child_offsets = tuple(lv.child_offsets for lv in tree.levels)
+        rel = tree.joints - np.array([tree.anchor[0], 0.0, tree.anchor[2]], np.float32)
+        self.features = tuple(rel[lv.rep].reshape(len(lv), -1) for lv in tree.levels)
+        spread = []
+        for lv in range(3):
+            if lv < 2:
+                parent = tree.levels[lv + 1].parent
+                child_f = self.features[lv + 1]
+            else:
+                parent = np.repeat(np.arange(len(tree.levels[2])), np.diff(tree.levels[2].child_offsets))
+                child_f = rel[tree.leaf_poses].reshape(tree.n_poses, -1)
+            d = (child_f - self.features[lv][parent]).reshape(-1, 15, 3)
+            spread.append(float(np.sqrt((d ** 2).sum(-1).mean())))
+        self.spread = tuple(spread)
+        yaw = _forward_yaw(tree.joints[tree.levels[0].rep]) - tree.facing_yaw
+        w = np.exp(frontal_bias * (np.cos(yaw) - 1.0))
+        self.top_prior = w / w.sum()
+
+
+@dataclass
+class FrameResult:
+    """The estimate for one frame (``joints_3d`` None when no person was found)."""
+
+    frame: int
+    time_s: float
+    joints_3d: np.ndarray | None = None  # (15, 3) world metres
+    joints_2d: np.ndarray | None = None  # (15, 2) input pixels
+    root: np.ndarray | None = None  # (3,) world metres
+    pose: np.ndarray | None = None  # (78,) pose vector in the world
+    occluded: list[str] = field(default_factory=list)
+    node: int = -1
+    distance: float = float("nan")
+    spread_m: float = float("nan")
+    mask: np.ndarray | None = None  # (240, 320) bool observed silhouette
+    ms: dict = field(default_factory=dict)
+
+
+class Tracker:
+    """Tracks one person through a sequence of silhouettes.
+
+    Parameters
+    ----------
+    tree : PoseTree
+    camera : Camera
+        The input video's camera (any resolution; must be the tree's camera up to scale).
+    config : TrackerConfig
+    """
+
+    def __init__(self, tree: PoseTree, camera: Camera, config: TrackerConfig = TrackerConfig()) -> None:
+        self.tree = tree
+        self.camera = camera
+        self.cam = camera.scaled(*TRACK_RESOLUTION)
+        self.config = config
+        self.view = _TreeView(tree, config.frontal_bias)
+        self.filter = TreeFilter(self.view, config.filter)
+        self.dist_config = DistanceConfig(kind=config.distance)
+        r = config.offset_radius
+        self.max_offset = int(r[0] * 4 + r[1] * 2 + r[2] + 2)
+        self._anchor = np.asarray(tree.anchor, float)
+        self._z0 = float(self.cam.world_to_camera(self._anchor)[2])
+        self._g0 = self.cam.project(self._anchor)
+        self._contact_offset = np.zeros(3)  # lowest point of the last pose relative to its root column
+        self._occluded_bits = 0
+        self._frames_lost = 0
+
+    # -- alignment ------------------------------------------------------------------
+    def ground_position(self, mask: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """The subject's ground point ``G`` and the scale ``k`` (z / z0), or None."""
+        foot = foot_pixels(mask[None])[0]
+        if not np.all(np.isfinite(foot)):
+            return None
+        g = self.cam.ground_point(foot)
+        if not np.all(np.isfinite(g)):
+            return None
+        G = g - self._contact_offset
+        G[1] = 0.0
+        z = float(self.cam.world_to_camera(G)[2])
+        if not 0.3 < z < 50:
+            return None
+        return G, z / self._z0
+
+    def canonical_mask(self, mask: np.ndarray, G: np.ndarray, k: float) -> np.ndarray:
+        """Warp an observed (240, 320) mask into the canonical placement."""
+        g = self.cam.project(G)
+        M = np.array([[k, 0.0, self._g0[0] - k * g[0]], [0.0, k, self._g0[1] - k * g[1]]])
+        out = cv2.warpAffine(mask.astype(np.uint8) * 255, M, TRACK_RESOLUTION, flags=cv2.INTER_LINEAR,
+                             borderValue=0)
+        return out > 127
+
+    # -- filter ----------------------------------------------------------------------
+    def _likelihood(self, fw, found: dict):
+        """The filter's likelihood callback for one frame; records each node's best offset."""
+        tree = self.tree
+        cfg = self.config
+        grids = [_grid(r) for r in cfg.offset_radius]
+
+        def lik(level: int, nodes: np.ndarray) -> np.ndarray:
+            runs = tree.levels[level].runs
+            if level == 0:
+                d = distances(fw, 0, runs, indices=nodes, offsets=grids[0])
+                k = np.argmin(d, axis=1)
+                dmin = d[np.arange(d.shape[0]), k]
+                off = grids[0][k]
+            else:
+                prev_nodes, prev_off = found[level - 1]
+                lookup = dict(zip(prev_nodes.tolist(), range(prev_nodes.size)))
+                parents = tree.levels[level].parent[nodes]
+                dmin = np.empty(nodes.size, np.float32)
+                off = np.empty((nodes.size, 2), np.int64)
+                order = np.argsort(parents, kind="stable")
+                ps = parents[order]
+                cuts = np.flatnonzero(np.diff(ps)) + 1
+                for sel in np.split(order, cuts):
+                    centre = 2 * prev_off[lookup[int(parents[sel[0]])]]
+                    g = np.clip(grids[level] + centre, -self.max_offset, self.max_offset)
+                    d = distances(fw, level, runs, indices=nodes[sel], offsets=g)
+                    k = np.argmin(d, axis=1)
+                    dmin[sel] = d[np.arange(sel.size), k]
+                    off[sel] = g[k]
+            found[level] = (nodes, off)
+            found[f"d{level}"] = dmin
+            sigma = max(cfg.sigma_rel * float(dmin.min()), 1e-6)
+            return -0.5 * (dmin.astype(np.float64) / sigma) ** 2
+
+        return lik
+
+    def process_mask(self, mask: np.ndarray, frame: int, time_s: float) -> FrameResult:
+        """Track one observed silhouette.
+
+        Parameters
+        ----------
+        mask : (240, 320) bool ndarray
+            Observed silhouette at the tracking resolution.
+        frame : int
+        time_s : float
+        """
+        res = FrameResult(frame, time_s, mask=mask)
+        area = mask.mean()
+        gp = self.ground_position(mask) if area >= self.config.min_area else None
+        if gp is None:
+            self._frames_lost += 1
+            self.filter.widen(2.0)
+            if self._frames_lost > 3:
+                self.filter.reset()
+            return res
+        self._frames_lost = 0
+        fresh = self.filter.nodes.size == 0
+        res = self._track(res, mask, *gp)
+        if fresh:
+            # the first pose's own lowest point fixes the depth: redo the frame with it
+            self.filter.reset()
+            gp = self.ground_position(mask)
+            if gp is not None:
+                res = self._track(FrameResult(frame, time_s, mask=mask), mask, *gp)
+        return res
+
+    def _track(self, res: FrameResult, mask: np.ndarray, G: np.ndarray, k: float) -> FrameResult:
+        canon = self.canonical_mask(mask, G, k)
+        fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset)
+        found: dict = {}
+        lik = self._likelihood(fw, found)
+        cfg = self.config
+        base = self.tree.motion_sigma.astype(np.float64) * cfg.filter.motion_scale
+        if cfg.dynamics == "occlusion":
+            _, inflate = occluded_mask(self._occluded_bits)
+            sig = occlusion_sigma(base, inflate, cfg.filter.occlusion_factor)
+        else:
+            sig = base
+        diag = self.filter.update(lik, sig)
+        j = int(np.argmax(diag.log_post[2]))
+        node = int(diag.nodes[2][j])
+        off = found[2][1][j]
+        d_best = float(found["d2"][j])
+        pose_i = int(self.tree.levels[2].rep[node])
+        self._fill(res, pose_i, G, k, off)
+        res.node = node
+        res.distance = d_best
+        w = np.exp(self.filter.log_w)
+        f = self.view.features[2][self.filter.nodes].reshape(-1, 15, 3)
+        mean = (w[:, None, None] * f).sum(0)
+        res.spread_m = float(np.sqrt((w * ((f - mean) ** 2).sum(-1).mean(-1)).sum()))
+        return res
+
+    def _fill(self, res: FrameResult, pose_i: int, G: np.ndarray, k: float, off: np.ndarray) -> None:
+        tree = self.tree
+        anchor = self._anchor
+        # offset in canonical pixels -> metres in the image plane at the canonical depth
+        s = np.array([off[0] / self.cam.fx, off[1] / self.cam.fy, 0.0]) * self._z0
+        dw = self.cam.R.T @ s
+        root_ground = G + np.array([dw[0], 0.0, dw[2]])
+        c = self.cam.center
+        dyaw = math.atan2(c[0] - root_ground[0], c[2] - root_ground[2]) - tree.facing_yaw
+        cy, sy = math.cos(dyaw), math.sin(dyaw)
+        rot = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+        rel = tree.joints[pose_i].astype(np.float64) - anchor
+        joints = rel @ rot.T + root_ground + np.array([0.0, dw[1], 0.0])
+        pose = tree.poses[pose_i].astype(np.float64).copy()
+        from .mocap import heading, set_heading
+
+        pose = set_heading(pose[None], heading(pose[None]) + dyaw)[0]
+        pose[:3] = (pose[:3] - anchor) @ rot.T + root_ground + np.array([0.0, dw[1], 0.0])
+        res.joints_3d = joints
+        res.joints_2d = self.camera.project(joints)
+        res.root = pose[:3].copy()
+        res.pose = pose
+        bits = int(tree.occluded[pose_i])
+        self._occluded_bits = bits
+        hidden, _ = occluded_mask(bits)
+        res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
+        contact = tree.contact[pose_i].astype(np.float64) - tree.poses[pose_i, :3].astype(np.float64)
+        contact[1] = 0.0
+        self._contact_offset = rot @ contact
+
+
+def estimate_height(masks: list[np.ndarray], camera: Camera) -> float | None:
+    """Subject height in metres from upright silhouettes (240x320) seen by ``camera``.
+
+    The lowest pixel gives the ground point; the top pixel's ray is met with the vertical
+    plane through it facing the camera. Returns the median over frames, or None.
+    """
+    cam = camera.scaled(*TRACK_RESOLUTION)
+    c = cam.center
+    hs = []
+    for m in masks:
+        rows = np.flatnonzero(m.sum(axis=1) >= 2)
+        if rows.size < 10 or rows[-1] >= m.shape[0] - 2 or rows[0] <= 1:
+            continue
+        vb, vt = rows[-1], rows[0]
+        ub = np.flatnonzero(m[vb]).mean()
+        ut = np.flatnonzero(m[vt]).mean()
+        g = cam.ground_point(np.array([ub, vb + 0.5]))
+        if not np.all(np.isfinite(g)):
+            continue
+        n = c - g
+        n[1] = 0.0
+        n /= np.linalg.norm(n)
+        d = cam.pixel_ray(np.array([ut, vt - 0.5]))
+        denom = d @ n
+        if abs(denom) < 1e-9:
+            continue
+        s = ((g - c) @ n) / denom
+        hs.append((c + s * d)[1])
+    return float(np.median(hs)) if hs else None

@@ -1,0 +1,193 @@
+"""Frame sources: (H, W, 3) uint8 BGR frames from a video file, a folder of frames, a camera or an array.
+
+Every source follows OpenCV's ``read() -> (ok, frame)`` protocol and knows its ``fps``, so
+tests and benchmarks run without a camera.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Protocol
+
+import cv2
+import numpy as np
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+DEFAULT_FOLDER_FPS = 30.0
+
+
+class FrameSource(Protocol):
+    fps: float
+
+    def read(self) -> tuple[bool, np.ndarray | None]: ...
+
+    def release(self) -> None: ...
+
+
+def _numbered(folder: Path) -> list[Path]:
+    files = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
+
+    def key(p: Path):
+        nums = re.findall(r"\d+", p.stem)
+        return (int(nums[-1]) if nums else -1, p.name)
+
+    return sorted(files, key=key)
+
+
+class FolderSource:
+    """Numbered PNG/JPG frames of a folder, in numeric order."""
+
+    def __init__(self, folder: str | Path, *, fps: float = DEFAULT_FOLDER_FPS, grayscale_ok: bool = False):
+        self.folder = Path(folder)
+        self.files = _numbered(self.folder)
+        if not self.files:
+            raise ValueError(f"{self.folder}: no PNG/JPG frames in folder")
+        self.fps = float(fps)
+        self._i = 0
+        self._flag = cv2.IMREAD_UNCHANGED if grayscale_ok else cv2.IMREAD_COLOR
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def read(self) -> tuple[bool, np.ndarray | None]:
+        if self._i >= len(self.files):
+            return False, None
+        path = self.files[self._i]
+        img = cv2.imread(str(path), self._flag)
+        if img is None:
+            raise ValueError(f"{path}: frame {self._i} is not a readable image")
+        self._i += 1
+        return True, img
+
+    def release(self) -> None:
+        pass
+
+
+class VideoSource:
+    """A video file or a live camera through ``cv2.VideoCapture``."""
+
+    def __init__(self, spec: str | int, *, name: str | None = None, fps: float | None = None):
+        self.name = name or str(spec)
+        self.cap = cv2.VideoCapture(spec)
+        if not self.cap.isOpened():
+            raise ValueError(f"{self.name}: cannot open video")
+        rate = self.cap.get(cv2.CAP_PROP_FPS)
+        self.fps = float(fps or (rate if rate and rate > 0 and rate < 1000 else DEFAULT_FOLDER_FPS))
+        self._first = None
+        ok, frame = self.cap.read()
+        if not ok or frame is None:
+            raise ValueError(f"{self.name}: no frame could be read (unreadable video)")
+        self._first = frame
+
+    def read(self) -> tuple[bool, np.ndarray | None]:
+        if self._first is not None:
+            f, self._first = self._first, None
+            return True, f
+        ok, frame = self.cap.read()
+        return (bool(ok and frame is not None), frame if ok else None)
+
+    def release(self) -> None:
+        self.cap.release()
+
+
+class ArraySource:
+    """Frames from an (N, H, W, 3) uint8 array or a list of frames."""
+
+    def __init__(self, frames, *, fps: float = DEFAULT_FOLDER_FPS):
+        self.frames = frames
+        self.fps = float(fps)
+        self._i = 0
+
+    def read(self) -> tuple[bool, np.ndarray | None]:
+        if self._i >= len(self.frames):
+            return False, None
+        self._i += 1
+        return True, self.frames[self._i - 1]
+
+    def release(self) -> None:
+        pass
+
+
+def open_source(spec: str | Path, *, fps: float | None = None, masks: bool = False) -> FrameSource:
+    """Open ``camera:N``, a folder of numbered frames or a video file.
+
+    Raises
+    ------
+    ValueError
+        Naming the input when it is missing or unreadable.
+    """
+    s = str(spec)
+    m = re.fullmatch(r"camera:(\d+)", s)
+    if m:
+        return VideoSource(int(m.group(1)), name=s, fps=fps)
+    p = Path(s)
+    if not p.exists():
+        raise ValueError(f"{p}: input not found")
+    if p.is_dir():
+        return FolderSource(p, fps=fps or DEFAULT_FOLDER_FPS, grayscale_ok=masks)
+    if p.suffix.lower() in IMAGE_SUFFIXES:
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED if masks else cv2.IMREAD_COLOR)
+        if img is None:
+            raise ValueError(f"{p}: not a readable image")
+        return ArraySource([img], fps=fps or DEFAULT_FOLDER_FPS)
+    return VideoSource(str(p), fps=fps)
+
+
+def iter_frames(source: FrameSource, limit: int | None = None) -> Iterator[np.ndarray]:
+    """Frames of a source until it ends (or ``limit`` frames)."""
+    n = 0
+    while limit is None or n < limit:
+        ok, frame = source.read()
+        if not ok:
+            return
+        n += 1
+        yield frame
+
+
+def read_background(spec: str | Path, *, limit: int = 200) -> list[np.ndarray]:
+    """Frames of the empty scene: a video, an image or a folder of frames (at most ``limit``)."""
+    src = open_source(spec)
+    try:
+        frames = list(iter_frames(src, limit))
+    finally:
+        src.release()
+    if not frames:
+        raise ValueError(f"{spec}: background has no frames")
+    return frames
+
+
+def to_bgr(frame: np.ndarray, *, source: str = "frame") -> np.ndarray:
+    """A frame as (H, W, 3) uint8 BGR (grayscale and BGRA accepted)."""
+    if frame.dtype != np.uint8:
+        raise ValueError(f"{source}: expected 8-bit frames, got {frame.dtype}")
+    if frame.ndim == 2:
+        return cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+    if frame.ndim == 3 and frame.shape[2] == 4:
+        return cv2.cvtColor(frame, cv2.COLOR_BGRA2BGR)
+    if frame.ndim == 3 and frame.shape[2] == 3:
+        return frame
+    raise ValueError(f"{source}: unsupported frame shape {frame.shape}")
+
+
+@dataclass
+class VideoWriter:
+    """An mp4 writer opened on the first frame."""
+
+    path: Path
+    fps: float
+    _w: cv2.VideoWriter | None = None
+
+    def write(self, frame: np.ndarray) -> None:
+        if self._w is None:
+            h, w = frame.shape[:2]
+            self._w = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+            if not self._w.isOpened():
+                raise ValueError(f"{self.path}: cannot write video")
+        self._w.write(frame)
+
+    def release(self) -> None:
+        if self._w is not None:
+            self._w.release()
+            self._w = None

@@ -1,0 +1,135 @@
+"""Tests of the colour background model on a synthetic scene with flicker, noise and a shadow."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import skimage.data
+
+from treemocap import background as bg
+
+H, W = 240, 320
+
+
+def _shot(img: np.ndarray, gain: float, rng: np.random.Generator) -> np.ndarray:
+    return np.clip(img * gain + rng.normal(0.0, 3.0, img.shape), 0, 255).astype(np.uint8)
+
+
+def _person() -> tuple[np.ndarray, np.ndarray]:
+    """A stick person, (H, W) bool, painted in distinct BGR colours (H, W, 3) float32."""
+    person = np.zeros((H, W), bool)
+    colours = np.zeros((H, W, 3), np.float32)
+    parts = [
+        (lambda m: cv2.ellipse(m, (150, 120), (25, 45), 0, 0, 360, 1, -1), (40, 40, 210)),
+        (lambda m: cv2.line(m, (140, 160), (125, 235), 1, 14), (160, 70, 20)),
+        (lambda m: cv2.line(m, (160, 160), (180, 235), 1, 14), (160, 70, 20)),
+        (lambda m: cv2.line(m, (130, 90), (80, 60), 1, 8), (40, 40, 210)),
+        (lambda m: cv2.line(m, (170, 90), (215, 120), 1, 8), (40, 40, 210)),
+        (lambda m: cv2.circle(m, (150, 62), 14, 1, -1), (70, 190, 70)),
+    ]
+    for draw, colour in parts:
+        m = np.zeros((H, W), np.uint8)
+        draw(m)
+        person[m > 0] = True
+        colours[m > 0] = colour
+    return person, colours
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """Background frames with a +-10 % flicker and noise; frames with the person and a soft shadow."""
+    rng = np.random.default_rng(7)
+    base = cv2.resize(skimage.data.coffee()[..., ::-1], (W, H), interpolation=cv2.INTER_AREA).astype(np.float32)
+    bg_frames = np.stack([_shot(base, rng.uniform(0.9, 1.1), rng) for _ in range(15)])
+    person, colours = _person()
+    shadow = np.zeros((H, W), np.float32)
+    cv2.ellipse(shadow, (230, 215), (60, 18), 0, 0, 360, 1.0, -1)
+    shadow = cv2.GaussianBlur(shadow, (0, 0), 5)
+    frames = []
+    for gain in (0.9, 1.0, 1.1):
+        img = base * (1 - 0.45 * shadow)[..., None]
+        img[person] = colours[person] + rng.normal(0.0, 8.0, (person.sum(), 3))
+        frames.append(_shot(img, gain, rng))
+    return bg_frames, np.stack(frames), person, base
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / (a | b).sum())
+
+
+def test_foreground_iou(scene):
+    bg_frames, frames, person, _ = scene
+    model = bg.BackgroundModel.from_frames(bg_frames)
+    assert model.shape == (H, W)
+    for frame in frames:
+        mask = model.apply(frame)
+        assert mask.dtype == np.bool_ and mask.shape == (H, W)
+        assert _iou(mask, person) >= 0.95
+
+
+def test_gain_follows_flicker(scene):
+    bg_frames, _, _, base = scene
+    model = bg.BackgroundModel.from_frames(list(bg_frames))
+    rng = np.random.default_rng(0)
+    for gain in (0.9, 1.1):
+        assert model.estimate_gain(_shot(base, gain, rng)) == pytest.approx(gain, abs=0.03)
+
+
+def test_mog2_comparison_runs(scene):
+    bg_frames, frames, person, _ = scene
+    masks = bg.mog2_masks(bg_frames, frames)
+    assert masks.shape == (len(frames), H, W) and masks.dtype == np.bool_
+    assert _iou(masks[1], person) > 0.5
+
+
+def test_update_moves_background_pixels_only(scene):
+    bg_frames, frames, person, _ = scene
+    model = bg.BackgroundModel.from_frames(bg_frames)
+    before = model.mean_intensity.copy()
+    model.update(frames[1], person)  # learning_rate 0 by default: nothing changes
+    np.testing.assert_array_equal(model.mean_intensity, before)
+    model.update(frames[1], person, rate=0.5)
+    np.testing.assert_array_equal(model.mean_intensity[person], before[person])
+    assert not np.array_equal(model.mean_intensity[~person], before[~person])
+    assert _iou(model.apply(frames[1]), person) >= 0.95
+
+
+def test_bad_frames_raise(scene):
+    bg_frames, frames, _, _ = scene
+    model = bg.BackgroundModel.from_frames(bg_frames)
+    with pytest.raises(ValueError, match="160x120 but the background model is 320x240"):
+        model.apply(np.zeros((120, 160, 3), np.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        model.apply(frames[0].astype(np.float32))
+    with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
+        model.apply(frames[0][..., 0])
+    with pytest.raises(ValueError, match="not fitted"):
+        bg.BackgroundModel().apply(frames[0])
+    with pytest.raises(ValueError, match=r"frames\[1\]"):
+        bg.BackgroundModel.from_frames([bg_frames[0], bg_frames[1][:100]])
+    with pytest.raises(ValueError, match="mask"):
+        model.update(frames[0], np.zeros((H, W), np.uint8), rate=0.1)
+
+
+def test_clean_mask_components_and_holes():
+    mask = np.zeros((100, 100), bool)
+    mask[10:90, 10:60] = True  # the person
+    mask[10:20, 80:90] = True  # a smaller blob, dropped
+    mask[30:33, 30:33] = False  # a small hole, filled
+    mask[50:80, 20:50] = False  # a large hole, kept
+    cfg = bg.BackgroundConfig(open_radius=0, close_radius=0)
+    out = bg.clean_mask(mask, config=cfg)
+    assert not out[10:20, 80:90].any()
+    assert out[30:33, 30:33].all()
+    assert not out[50:80, 20:50].any()
+    both = bg.clean_mask(mask, config=bg.BackgroundConfig(open_radius=0, close_radius=0, keep_fraction=0.01))
+    assert both[10:20, 80:90].all()
+    assert not bg.clean_mask(np.zeros((10, 10), bool)).any()
+
+
+def test_config_validates():
+    with pytest.raises(ValueError, match="shadow_ratio"):
+        bg.BackgroundConfig(shadow_ratio=1.5)
+    with pytest.raises(ValueError, match="chroma_threshold"):
+        bg.BackgroundConfig(chroma_threshold=0.0)

@@ -8,8 +8,9 @@ girths alone:
   symmetrized; shipped as :data:`_DIRECTIONS`, so no mocap file is read), so CMU poses drive
   every body alike. Bone lengths are fractions of the height after Winter (2009),
   *Biomechanics and Motor Control of Human Movement*, 4th ed., fig. 4.1 (from Drillis &
-  Contini, 1966). Children get a larger head (:func:`_head_fraction`); the rest of their body
-  keeps the adult proportions.
+  Contini, 1966). The ``Head`` joint sits at chin level and ``HeadTop`` at the vertex, so the
+  contract's head centre (their midpoint) is the centre of the head. Children get a larger
+  head (:func:`_head_fraction`); the rest of their body keeps the adult proportions.
 * **Mesh.** Each of the 14 parts of :data:`PARTS` is one or more closed lofted tubes (rings of
   ellipses or super-ellipses closed by a pole at each end): an elliptic torso through the
   hip, waist and chest girths, capsule-like limbs, an ellipsoid head with a neck, box-like
@@ -118,7 +119,7 @@ _BALL_FROM_ANKLE = 0.50  # horizontal, fraction of the foot length
 _LIMB_GIRTH: dict[str, tuple[float, str]] = {
     "upper_arm_top": (0.32, "chest"), "upper_arm_mid": (0.30, "chest"),
     "elbow": (0.26, "chest"), "forearm_mid": (0.25, "chest"), "wrist": (0.18, "chest"),
-    "thigh_top": (0.60, "hip"), "thigh_mid": (0.52, "hip"), "knee": (0.40, "hip"),
+    "thigh_top": (0.54, "hip"), "thigh_mid": (0.48, "hip"), "knee": (0.40, "hip"),
     "calf": (0.39, "hip"), "ankle": (0.24, "hip"), "neck": (0.40, "chest"),
 }
 
@@ -162,7 +163,7 @@ class BodyModel:
     vertices_local : (V, 3) float32 ndarray
         Vertex positions in the rest frame of their skeleton point, metres.
     vertex_joint : (V,) int64 ndarray
-        Skeleton point (index into ``skeleton.NAMES``) each vertex is attached to.
+        Skeleton point (index into ``treemocap.skeleton.NAMES``) each vertex is attached to.
     triangles : (T, 3) int32 ndarray
         Vertex indices, counter-clockwise seen from outside (outward normals).
     triangle_part : (T,) uint8 ndarray
@@ -426,7 +427,7 @@ def _build_mesh(skel: Skeleton, group: str, height_m: float, chest: float, waist
     spine_y = [pos[INDEX[n], 1] for n in ("Hips", "Spine", "Spine1")]
     owners = ("LowerBack", "Spine", "Spine1")
     a_t, b_t, joints_t = [], [], []
-    for (f, mix, aspect), y in zip(_TORSO_RINGS, levels):
+    for (_, mix, aspect), y in zip(_TORSO_RINGS, levels):
         g = mix[0] * hip + mix[1] * waist + mix[2] * chest
         a, b = _ellipse_semi_axes(g, aspect)
         a_t.append(a)
@@ -618,3 +619,39 @@ def posed_vertices(body: BodyModel, poses: np.ndarray) -> np.ndarray:
     out = np.einsum("nvab,vb->nva", rot[:, j], body.vertices_local.astype(np.float64)) + pos[:, j]
     out = out.astype(np.float32)
     return out[0] if single else out
+
+
+def mesh_floor(body: BodyModel, poses: np.ndarray, *, batch: int = 2048) -> np.ndarray:
+    """Height of the lowest mesh vertex of each pose (the sole is below the foot joints).
+
+    Parameters
+    ----------
+    body : BodyModel
+    poses : (N, 78) float ndarray
+
+    Returns
+    -------
+    (N,) float64 ndarray, world metres.
+    """
+    poses = np.atleast_2d(poses)
+    out = np.empty(len(poses))
+    for lo in range(0, len(poses), batch):
+        out[lo:lo + batch] = posed_vertices(body, poses[lo:lo + batch])[..., 1].min(axis=1)
+    return out
+
+
+def put_on_floor(body: BodyModel, poses: np.ndarray, *, per_frame: bool,
+                 percentile: float = 2.0) -> np.ndarray:
+    """Poses shifted vertically so the mesh stands on y = 0.
+
+    Per frame (each pose's lowest vertex on the floor), or once for a whole motion by a low
+    percentile of the per-frame lowest vertices (so jumps stay jumps).
+
+    Returns
+    -------
+    (N, 78) float64 ndarray
+    """
+    p = np.array(poses, dtype=np.float64, ndmin=2)
+    low = mesh_floor(body, p)
+    p[:, 1] -= low if per_frame else np.percentile(low, percentile)
+    return p

@@ -202,6 +202,8 @@ def parse_bvh(text: str, *, source: str = "<bvh>") -> BvhClip:
                                f"(wrong channel count for joint {names[stack[-1]]!r}?)")
             channels[stack[-1]] = ch
             pos += 2 + n
+        elif tok in _VALID_CHANNELS:
+            raise BvhError(f"{source}:{ln}: wrong channel count: extra channel {tok!r}")
         else:
             raise BvhError(f"{source}:{ln}: unexpected token {tok!r}")
     if stack:

@@ -120,7 +120,7 @@ def load_npz(path: str | Path, *, version: int | None = None, key: str | None = 
     if not path.is_file():
         raise CacheError(f"{path}: not found")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except Exception as e:  # zip, zlib and format errors all mean "corrupt"
         raise CacheError(f"{path}: unreadable or corrupt ({type(e).__name__}: {e})") from None

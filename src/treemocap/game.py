@@ -12,13 +12,14 @@ gesture recogniser. Game rules live in :class:`GameState` (pure, advanced by
 ``step(dt, gestures, pose)``); drawing is separate (:func:`draw`).
 
 Convention: the avatar is drawn as a mirror image, from the world x (subject's left when
-facing the default camera) and y (up) of the joints, in an orthographic side-less view.
+facing the default camera) and y (up) of the joints, in an orthographic front view.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -451,6 +452,7 @@ class GameState:
 
 def load_pygame():
     """Import pygame, or fail with a message naming the ``game`` extra."""
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     try:
         import pygame
     except ImportError as e:
@@ -531,7 +533,7 @@ def draw(surface, state: GameState, fonts: dict, *, tracker_fps: float, game_fps
     opp_pts = joints_to_screen(opp, col=OPPONENT_COL, x0=0.0)
     opp_pts[:, 1] += bob
     if state.attack is not None:  # arm raised to throw or sweep
-        rs, re, rw = _J["right_shoulder"], _J["right_elbow"], _J["right_wrist"]
+        rs, re, rw = _J["left_shoulder"], _J["left_elbow"], _J["left_wrist"]
         up = -1 if state.attack.kind == "high" else 1
         opp_pts[re] = opp_pts[rs] + (-38, 30 * up - 10)
         opp_pts[rw] = opp_pts[re] + (-40, 30 * up - 10)
@@ -604,7 +606,7 @@ def draw(surface, state: GameState, fonts: dict, *, tracker_fps: float, game_fps
     surface.blit(fonts["small"].render(info, True, (220, 220, 220)), (20, h - 26))
     if state.last_gesture is not None and t - state.last_gesture[1] < 1.5:
         g = fonts["mid"].render(state.last_gesture[0].replace("_", " "), True, (255, 255, 255))
-        surface.blit(g, (PLAYER_COL - g.get_width() // 2, GROUND_ROW + 20))
+        surface.blit(g, (PLAYER_COL - g.get_width() // 2, GROUND_ROW + 8))
     if state.phase == "human":
         hint = fonts["mid"].render("Raise both arms to the sides, then fold them on your chest", True,
                                    (255, 255, 255))
@@ -635,7 +637,7 @@ class GameResult:
 def run_game(source: PoseSource | None, *, keyboard: bool = False, frames: int | None = None,
              screenshot: str | Path | None = None, realtime: bool = True,
              config: GameConfig | None = None, gesture_config: GestureConfig | None = None,
-             seed: int = 0, fps: float = GAME_FPS, size: tuple[int, int] = SCREEN_SIZE,
+             seed: int = 0, rng: np.random.Generator | None = None, fps: float = GAME_FPS, size: tuple[int, int] = SCREEN_SIZE,
              linger_s: float = 3.0) -> GameResult:
     """Play the game in a pygame window until it is closed, ``frames`` are drawn, or the
     source ends (plus ``linger_s``).
@@ -655,6 +657,8 @@ def run_game(source: PoseSource | None, *, keyboard: bool = False, frames: int |
         ``1 / fps`` per frame as fast as possible (headless tests, screenshots).
     seed : int
         Seeds the opponent's choices.
+    rng : numpy.random.Generator or None
+        The opponent's choices from this generator instead of ``seed``.
 
     Returns
     -------
@@ -672,7 +676,7 @@ def run_game(source: PoseSource | None, *, keyboard: bool = False, frames: int |
         pg.display.set_caption("treemocap ninja")
         fonts = {"big": pg.font.Font(None, 96), "mid": pg.font.Font(None, 36), "small": pg.font.Font(None, 24)}
         clock = pg.time.Clock()
-        state = GameState(config, rng=np.random.default_rng(seed))
+        state = GameState(config, rng=rng if rng is not None else np.random.default_rng(seed))
         recognizer = GestureRecognizer(gesture_config)
         keys = {pg.key.key_code(k): g for k, g in KEY_GESTURES.items()}
         result = GameResult(state, 0)

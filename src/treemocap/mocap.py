@@ -37,7 +37,6 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import cache, motions
 from .bvh import bvh_skeleton, bvh_to_poses, read_bvh
@@ -57,8 +56,9 @@ FRONTAL_HEADING_DEG = 45.0
 GROUND_PERCENTILE = 2.0
 #: Channels whose range over the data is below this count as constant, degrees.
 CONSTANT_CHANNEL_DEG = 1e-6
-#: Candidates checked against the kept set between two rebuilds of its k-d tree.
-GREEDY_BATCH = 4096
+#: The 5-degree rule's search grid: cells in this many channels, hashed to this many buckets.
+GRID_CHANNELS = 4
+GRID_BUCKETS = 1 << 20
 #: Bump when the database build changes, so cached databases are rebuilt.
 CODE_VERSION = 1
 #: Format version of the cached ``.npz``.
@@ -233,49 +233,60 @@ def _thin_sequences(deg, starts, min_deg):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
-def _greedy_block(deg, idx, min_deg):  # pragma: no cover - numba
-    accepted = np.empty(idx.shape[0], np.int64)
-    n = 0
-    for i in idx:
+def _greedy_grid(deg, order, keep, head, nxt, grid_ch, min_deg):  # pragma: no cover - numba
+    """Greedy pass over ``order``, marking accepted rows in ``keep``.
+
+    Kept rows are chained per hash bucket of their cells (``min_deg`` wide, periodic) in the
+    ``grid_ch`` channels: a pose closer than ``min_deg`` in every channel lies in one of
+    the 3^g neighbouring cells, so only their buckets are searched.
+    """
+    g = grid_ch.shape[0]
+    n_cells = int(round(360.0 / min_deg))
+    cell = 360.0 / n_cells
+    n_buckets = head.shape[0]
+    cidx = np.empty(g, np.int64)
+    for i in order:
+        for a in range(g):
+            cidx[a] = int(deg[i, grid_ch[a]] / cell) % n_cells
         ok = True
-        for k in range(n):
-            if _linf_wrapped(deg[i], deg[accepted[k]]) < min_deg:
-                ok = False
+        for code in range(3**g):
+            key = 0
+            rem = code
+            for a in range(g):
+                key = key * n_cells + (cidx[a] + rem % 3 - 1) % n_cells
+                rem //= 3
+            j = head[key % n_buckets]
+            while j >= 0 and ok:
+                ok = _linf_wrapped(deg[i], deg[j]) >= min_deg
+                j = nxt[j]
+            if not ok:
                 break
         if ok:
-            accepted[n] = i
-            n += 1
-    return accepted[:n]
-
-
-def _greedy(deg: np.ndarray, order: np.ndarray, kept: list[np.ndarray], min_deg: float) -> None:
-    """Greedy pass over ``order``; appends accepted indices to ``kept`` (chunks)."""
-    for b0 in range(0, len(order), GREEDY_BATCH):
-        batch = order[b0:b0 + GREEDY_BATCH]
-        if kept:
-            tree = cKDTree(deg[np.concatenate(kept)], boxsize=360.0)
-            d, _ = tree.query(deg[batch], k=1, p=np.inf, distance_upper_bound=min_deg)
-            batch = batch[d >= min_deg]
-        kept.append(_greedy_block(deg, np.ascontiguousarray(batch), min_deg))
+            keep[i] = True
+            key = 0
+            for a in range(g):
+                key = key * n_cells + cidx[a]
+            nxt[i] = head[key % n_buckets]
+            head[key % n_buckets] = i
 
 
 def distinct_poses(angles: np.ndarray, *, min_angle: float = np.radians(MIN_POSE_DIFF_DEG),
                    seed: int = 0, sequences: np.ndarray | None = None) -> np.ndarray:
     """Indices of a greedy set of poses that differ pairwise by ``min_angle`` in some angle.
 
-    Exact greedy: each sequence is thinned against its last kept frame first (fast, since
-    neighbouring frames are alike), the survivors go through a greedy pass in a seeded
-    random order (a periodic L-inf k-d tree over the kept set, rebuilt every
-    ``GREEDY_BATCH`` candidates, plus brute force within the batch), and then the frames
-    the first step dropped that no kept pose covers. So no two kept poses are closer than
-    ``min_angle`` and every pose is within ``min_angle`` of a kept one.
+    Exact greedy: each sequence is thinned against its last kept frame first (neighbouring
+    frames are alike), the survivors go through a greedy pass in a seeded random order,
+    then the frames the first step dropped, in case the pose that covered one was dropped.
+    Each candidate is compared (wrapped L-inf) with the kept poses in its neighbouring
+    cells of a periodic grid over the ``GRID_CHANNELS`` most spread channels. So no two kept
+    poses are closer than ``min_angle`` and every pose is within ``min_angle`` of a kept one.
 
     Parameters
     ----------
     angles : (N, C) float ndarray
         The angles that count, radians; differences are wrapped to +-pi.
     min_angle : float
-        Radians.
+        Radians, at most 90 degrees.
     seed : int
         Order of the greedy pass.
     sequences : (N,) int ndarray or None
@@ -288,12 +299,16 @@ def distinct_poses(angles: np.ndarray, *, min_angle: float = np.radians(MIN_POSE
     a = np.asarray(angles, dtype=np.float64)
     if a.ndim != 2:
         raise ValueError(f"angles must be 2-D (N, C), got shape {a.shape}")
+    if not 0 < min_angle <= np.pi / 2:
+        raise ValueError(f"min_angle must be in (0, pi/2] radians, got {min_angle}")
     n = len(a)
-    if n == 0:
-        return np.zeros(0, np.int64)
+    if n == 0 or a.shape[1] == 0:
+        return np.arange(min(n, 1), dtype=np.int64)
     deg = np.mod(np.degrees(a), 360.0)
     deg[deg >= 360.0] = 0.0
-    deg = np.ascontiguousarray(deg)
+    # Most spread channels first: the grid uses them and mismatches show up early.
+    spread = 1.0 - np.abs(np.exp(1j * np.radians(deg)).mean(axis=0))
+    deg = np.ascontiguousarray(deg[:, np.argsort(-spread, kind="stable")])
     min_deg = float(np.degrees(min_angle))
     if sequences is None:
         starts = np.array([0, n])
@@ -304,10 +319,13 @@ def distinct_poses(angles: np.ndarray, *, min_angle: float = np.radians(MIN_POSE
         starts = np.concatenate([[0], np.flatnonzero(np.diff(labels)) + 1, [n]])
     first = _thin_sequences(deg, starts.astype(np.int64), min_deg)
     rng = np.random.default_rng(seed)
-    kept: list[np.ndarray] = []
-    _greedy(deg, rng.permutation(np.flatnonzero(first)), kept, min_deg)
-    _greedy(deg, rng.permutation(np.flatnonzero(~first)), kept, min_deg)
-    return np.sort(np.concatenate(kept))
+    keep = np.zeros(n, np.bool_)
+    head = np.full(GRID_BUCKETS, -1, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    grid = np.arange(min(GRID_CHANNELS, deg.shape[1]), dtype=np.int64)
+    for chosen in (first, ~first):
+        _greedy_grid(deg, rng.permutation(np.flatnonzero(chosen)), keep, head, nxt, grid, min_deg)
+    return np.flatnonzero(keep)
 
 
 def active_channels(angles: np.ndarray) -> np.ndarray:
@@ -403,11 +421,11 @@ def build_pose_database(mocap_dir: str | Path, *, seed: int = 0, include_held_ou
              if include_held_out or clip_id(p) not in HELD_OUT_CLIPS]
     if not paths:
         raise ValueError(f"{mocap_dir}: no BVH clips to build the pose database from")
-    parts, skeleton = [], None
+    parts, skeletons = [], []
     for k, path in enumerate(paths):
         poses, sk, _ = load_clip(path)
         parts.append(poses[:, 3:])
-        skeleton = skeleton or sk
+        skeletons.append(sk)
         tick("read clips", k + 1, len(paths))
     angles = np.concatenate(parts)
     sequences = np.repeat(np.arange(len(parts)), [len(a) for a in parts])
@@ -416,7 +434,7 @@ def build_pose_database(mocap_dir: str | Path, *, seed: int = 0, include_held_ou
     tick("distinct poses", 0, 2)
     body = distinct_poses(angles[:, channels], seed=seed, sequences=sequences)
     tick("distinct poses", 1, 2)
-    game_all = motions.game_poses(skeleton, seed=seed)[:, 3:]
+    game_all = motions.game_poses(skeletons[0], seed=seed)[:, 3:]  # angles only: any body
     game = game_all[distinct_poses(game_all[:, channels], seed=seed)]
     tick("distinct poses", 2, 2)
     rng = np.random.default_rng(seed)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .skeleton import (INDEX, N_POINTS, POSE_DIM, Skeleton, angle_slice, euler_zyx_to_matrix,
+from .skeleton import (INDEX, POSE_DIM, Skeleton, angle_slice, euler_zyx_to_matrix,
                        joint_positions, matrix_to_euler_zyx)
 
 #: Degrees of freedom of a keyframe, from the neutral pose (metres for ``right``/``fwd``).
@@ -207,9 +207,9 @@ def _lift(side: str) -> dict[str, float]:
 _Events = list[tuple[str, int, int]]
 
 
-def _idle(body: _Body, rng: np.random.Generator) -> tuple[list[_Key], _Events]:
+def _idle(body: _Body, rng: np.random.Generator, beats: int = 4) -> tuple[list[_Key], _Events]:
     keys = [_Key(0.0, {})]
-    for k in range(4):
+    for k in range(beats):
         sway = (1 if k % 2 == 0 else -1) * rng.uniform(0.5, 1.0)
         keys.append(_Key(0.9, {"lean": 1.5 * sway, "right": 0.01 * sway,
                                "l_side": 2.0 * sway, "r_side": -2.0 * sway, "spine": 1.0}))
@@ -327,10 +327,9 @@ _SIDED = {"side_step": _side_step, "walk_sideways": _walk_sideways}
 _SIMPLE = {"idle": _idle, "transform": _transform, "crouch": _crouch,
            "swing_right_arm": _swing_right_arm, "raise_lower_arms": _raise_lower_arms,
            "arm_swing": _arm_swing, "point_right": _point_right, "turn_around": _turn_around}
-#: The parts of "mixed", with idle between each.
+#: The parts of "mixed", after a 4 s idle and each followed by a short one (about 30 s).
 MIXED_PARTS: tuple[str, ...] = ("transform", "crouch", "side_step", "swing_right_arm",
-                                "raise_lower_arms", "arm_swing", "point_right", "turn_around",
-                                "walk_sideways")
+                                "raise_lower_arms", "point_right", "turn_around")
 
 
 def _keys(name: str, body: _Body, rng: np.random.Generator, seed: int
@@ -340,13 +339,16 @@ def _keys(name: str, body: _Body, rng: np.random.Generator, seed: int
     if name in _SIDED:
         return _SIDED[name](body, rng, 1.0 if seed % 2 == 0 else -1.0)
     keys, events = _idle(body, rng)
+    turned = 0.0  # a turn around ends a full turn on: later parts keep that heading
     for part in MIXED_PARTS:
         more, ev = _keys(part, body, rng, seed)
         base = len(keys) - 1
         events += [(n, a + base, b + base) for n, a, b in ev]
-        keys += more[1:]
-        more, _ = _idle(body, rng)
-        keys += more[1:]
+        end_turn = more[-1].pose.get("turn", 0.0)
+        more = more[1:] + [_Key(k.dur, {**k.pose, "turn": end_turn})
+                           for k in _idle(body, rng, beats=1)[0][1:]]
+        keys += [_Key(k.dur, {**k.pose, "turn": k.pose.get("turn", 0.0) + turned}) for k in more]
+        turned += end_turn
     return keys, events
 
 
@@ -357,7 +359,7 @@ def _sample(keys: list[_Key], durations: np.ndarray, fps: float) -> np.ndarray:
         for n, v in key.pose.items():
             values[k, _D[n]] = v
     times = np.cumsum(durations)
-    t = np.arange(int(np.floor(times[-1] * fps + 1e-9)) + 1) / fps
+    t = np.arange(int(round(times[-1] * fps)) + 1) / fps
     seg = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(keys) - 2)
     span = np.maximum(times[seg + 1] - times[seg], 1e-12)
     s = np.clip((t - times[seg]) / span, 0.0, 1.0)
@@ -370,8 +372,6 @@ def _check(name: str, skeleton: Skeleton, fps: float, speed: float, amplitude: f
         raise ValueError(f"name must be one of {', '.join(MOTIONS)}; got {name!r}")
     if not isinstance(skeleton, Skeleton):
         raise ValueError(f"skeleton must be a Skeleton, got {type(skeleton).__name__}")
-    if skeleton.offsets.shape != (N_POINTS, 3):
-        raise ValueError("skeleton has the wrong number of points")
     if not fps > 0:
         raise ValueError(f"fps must be positive, got {fps}")
     if not speed > 0:
@@ -395,12 +395,12 @@ def scripted_dofs(name: str, skeleton: Skeleton, *, fps: float = 30.0, speed: fl
     keys, events = _keys(name, _body(skeleton), rng, seed)
     durations = np.array([k.dur for k in keys]) / speed
     durations[1:] *= rng.uniform(1 - SEED_JITTER, 1 + SEED_JITTER, len(keys) - 1)
+    steps = max(1, int(np.ceil(durations.sum() * fps - 1e-9)))
+    durations *= steps / (durations.sum() * fps)  # the last frame lands on the last key
     dofs = _sample(keys, durations, fps)
     scale = amplitude * rng.uniform(1 - SEED_JITTER, 1 + SEED_JITTER)
-    keep = [_D["turn"]]  # a turn around stays a full turn
-    mask = np.ones(len(DOFS), bool)
-    mask[keep] = False
-    dofs[:, mask] *= scale
+    scaled = np.array([n != "turn" for n in DOFS])  # a turn around stays a full turn
+    dofs[:, scaled] *= scale
     times = np.cumsum(durations)
     return dofs, [(n, float(times[a]), float(times[b])) for n, a, b in events]
 

@@ -8,7 +8,7 @@ Convention
 Pixel centres sit at integer coordinates (OpenCV): pixel ``[v, u]`` covers ``[u - 0.5, u + 0.5]
 x [v - 0.5, v + 0.5]``. A pixel belongs to a triangle when its centre lies inside the projected
 triangle; a centre exactly on an edge belongs to it only for a top or left edge (the
-Direct3D/OpenGL top-left rule), so triangles sharing an edge never both claim a pixel and a
+Direct3D top-left rule), so triangles sharing an edge never both claim a pixel and a
 mesh's silhouette has no cracks. Depth is the camera-frame z (not the ray length); it is
 interpolated perspective-correctly (``1/z`` is linear in the image), and the nearest surface
 wins. Back faces (seen from behind their outward normal) are culled: the meshes are closed, so
@@ -16,13 +16,15 @@ the front faces cover every silhouette pixel. Points at or behind the near plane
 (:data:`NEAR_M`) are refused with ``ValueError`` rather than clipped.
 
 Rendering a silhouette runs the same rasteriser without the depth test. The renderer works
-at any camera size: the tree's pyramid renders at 320 x 240 and downsamples with
-:func:`treemocap.silhouette.pyramid`, or renders directly at ``camera.scaled(w, h)``.
+at any camera size: for the image pyramid, render at 320 x 240 and downsample with
+:func:`treemocap.silhouette.pyramid`, or render each level at ``camera.scaled(w, h)``.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -42,18 +44,18 @@ def _covers(e, top_left):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, inline="always")
-def _inside(a0, r0, tl0, a1, r1, tl1, a2, r2, tl2, u):  # pragma: no cover - numba
-    return (_covers(a0 * u + r0, tl0) and _covers(a1 * u + r1, tl1)
-            and _covers(a2 * u + r2, tl2))
+def _inside(a0, x0, r0, tl0, a1, x1, r1, tl1, a2, x2, r2, tl2, u):  # pragma: no cover - numba
+    return (_covers(a0 * (u - x0) + r0, tl0) and _covers(a1 * (u - x1) + r1, tl1)
+            and _covers(a2 * (u - x2) + r2, tl2))
 
 
 @numba.njit(cache=True, inline="always")
-def _edge_bound(a, r, top_left, lo, hi):  # pragma: no cover - numba
-    """Narrow a row's pixel span [lo, hi] (floats) to where a * u + r admits a centre, to +-1."""
+def _edge_bound(a, xa, r, top_left, lo, hi):  # pragma: no cover - numba
+    """Narrow a row's pixel span [lo, hi] (floats) to where a (u - xa) + r admits a centre, to +-1."""
     if a > 0.0:
-        lo = max(lo, math.ceil(-r / a))
+        lo = max(lo, math.ceil(xa - r / a))
     elif a < 0.0:
-        hi = min(hi, math.ceil(-r / a) - 1.0)
+        hi = min(hi, math.ceil(xa - r / a) - 1.0)
     elif not _covers(r, top_left):
         hi = lo - 1.0
     return lo, hi
@@ -85,13 +87,10 @@ def _rasterize(xs, ys, iz, tris, tri_label, vnormals, depth_test, write_normals,
         vmax = min(int(math.floor(max(y0, max(y1, y2)))), h - 1)
         if umin > umax or vmin > vmax:
             continue
-        # Edge k is opposite vertex k: E_k(u, v) = a_k * u + b_k * v + c_k.
+        # Edge k runs from vertex k + 1 to k + 2: E_k(u, v) = a_k (u - x_k+1) + b_k (v - y_k+1).
         a0, b0 = y1 - y2, x2 - x1
         a1, b1 = y2 - y0, x0 - x2
         a2, b2 = y0 - y1, x1 - x0
-        c0 = -(a0 * x1 + b0 * y1)
-        c1 = -(a1 * x2 + b1 * y2)
-        c2 = -(a2 * x0 + b2 * y0)
         # Top or left edges (inside to the right of or below them) own the centres on them.
         tl0 = a0 > 0.0 or (a0 == 0.0 and b0 > 0.0)
         tl1 = a1 > 0.0 or (a1 == 0.0 and b1 > 0.0)
@@ -99,24 +98,24 @@ def _rasterize(xs, ys, iz, tris, tri_label, vnormals, depth_test, write_normals,
         inv_area = 1.0 / area
         lab = tri_label[t]
         for v in range(vmin, vmax + 1):
-            r0, r1, r2 = b0 * v + c0, b1 * v + c1, b2 * v + c2
-            flo, fhi = _edge_bound(a0, r0, tl0, float(umin), float(umax))
-            flo, fhi = _edge_bound(a1, r1, tl1, flo, fhi)
-            flo, fhi = _edge_bound(a2, r2, tl2, flo, fhi)
+            r0, r1, r2 = b0 * (v - y1), b1 * (v - y2), b2 * (v - y0)
+            flo, fhi = _edge_bound(a0, x1, r0, tl0, float(umin), float(umax))
+            flo, fhi = _edge_bound(a1, x2, r1, tl1, flo, fhi)
+            flo, fhi = _edge_bound(a2, x0, r2, tl2, flo, fhi)
             if flo > fhi + 2.0:
                 continue
             lo, hi = max(int(flo) - 1, umin), min(int(fhi) + 1, umax)
-            while lo <= hi and not _inside(a0, r0, tl0, a1, r1, tl1, a2, r2, tl2, lo):
+            while lo <= hi and not _inside(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, lo):
                 lo += 1
-            while hi >= lo and not _inside(a0, r0, tl0, a1, r1, tl1, a2, r2, tl2, hi):
+            while hi >= lo and not _inside(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, hi):
                 hi -= 1
             if not depth_test:
                 labels[v, lo:hi + 1] = lab
                 continue
             for u in range(lo, hi + 1):
-                l0 = (a0 * u + r0) * inv_area
-                l1 = (a1 * u + r1) * inv_area
-                l2 = (a2 * u + r2) * inv_area
+                l0 = (a0 * (u - x1) + r0) * inv_area
+                l1 = (a1 * (u - x2) + r1) * inv_area
+                l2 = (a2 * (u - x0) + r2) * inv_area
                 z = l0 * iz[i0] + l1 * iz[i1] + l2 * iz[i2]
                 if z <= zbuf[v, u]:
                     continue
@@ -312,7 +311,9 @@ def render_buffers(body: BodyModel, pose: np.ndarray, camera: Camera
     normals : (H, W, 3) float32 ndarray
         Camera-frame unit normals (interpolated vertex normals), zero on the background.
     """
-    p = _check_poses(np.asarray(pose, dtype=np.float64).reshape(1, -1))
+    if np.shape(pose) != (78,):
+        raise ValueError(f"pose must have shape (78,), got {np.shape(pose)}")
+    p = _check_poses(np.asarray(pose, dtype=np.float64)[None])
     pos, rot = forward_kinematics(body.skeleton, p[0])
     j = body.vertex_joint
     world = np.einsum("vab,vb->va", rot[j], body.vertices_local) + pos[j]
@@ -357,3 +358,74 @@ def occluded_parts(labels: np.ndarray, *, visible_parts: np.ndarray | None = Non
             raise ValueError(f"visible_parts must have shape {occ.shape}, got {vis.shape}")
         occ &= vis
     return occ[0] if single else occ
+
+
+#: Display colours (BGR, uint8) of the labels 0..14 for sheets and overlays.
+PART_COLOURS = np.array([
+    (0, 0, 0), (180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148),
+    (75, 86, 140), (194, 119, 227), (127, 127, 127), (34, 189, 188), (207, 190, 23),
+    (232, 199, 174), (120, 187, 255), (138, 223, 152), (150, 152, 255),
+], dtype=np.uint8)
+
+#: Contact sheet layout: tile size (pixels), columns, and the shared tile camera.
+SHEET_TILE = (160, 240)
+SHEET_COLUMNS = 6
+SHEET_EYE_M = (0.0, 0.95, 3.6)
+SHEET_HFOV_DEG = 22.0
+
+
+def shade(labels: np.ndarray, normals: np.ndarray, *, levels: int = 0) -> np.ndarray:
+    """(H, W, 3) uint8 BGR image: part colours, Lambert-lit from the camera.
+
+    ``levels > 0`` quantizes the lighting to that many steps (smaller image files).
+    """
+    light = np.clip(-normals[..., 2], 0.0, 1.0)[..., None]
+    if levels > 0:
+        light = np.round(light * levels) / levels
+    return (PART_COLOURS[labels] * (0.35 + 0.65 * light)).astype(np.uint8)
+
+
+def bodies_sheet(path: str | Path, *, bodies: Sequence[BodyModel] | None = None,
+                 arm_down_deg: float = 60.0) -> np.ndarray:
+    """Write a contact sheet of body models standing in the neutral pose, all to one scale.
+
+    Parameters
+    ----------
+    path : str or Path
+        Image file to write (any format OpenCV writes, e.g. ``.png``).
+    bodies : sequence of BodyModel, optional
+        Default: the 30 built-in bodies, in table order.
+    arm_down_deg : float
+        Arms lowered this far from the T-pose.
+
+    Returns
+    -------
+    (H, W, 3) uint8 ndarray
+        The sheet (BGR).
+    """
+    import cv2
+
+    from .body import load_bodies, neutral_pose
+    from .camera import look_at_camera
+
+    bodies = load_bodies() if bodies is None else tuple(bodies)
+    if not bodies:
+        raise ValueError("bodies: need at least one body")
+    w, h = SHEET_TILE
+    eye = np.array(SHEET_EYE_M)
+    cam = look_at_camera(eye, eye * [1.0, 1.0, 0.0], width=w, height=h, hfov_deg=SHEET_HFOV_DEG)
+    rows = -(-len(bodies) // SHEET_COLUMNS)
+    sheet = np.full((rows * h, SHEET_COLUMNS * w, 3), 255, np.uint8)
+    floor_v = int(round(cam.project(np.zeros(3))[1]))
+    for k, b in enumerate(bodies):
+        labels, _, normals = render_buffers(b, neutral_pose(root_height_m=b.root_height_m,
+                                                            arm_down_deg=arm_down_deg), cam)
+        tile = np.where((labels > 0)[..., None], shade(labels, normals, levels=6), 255).astype(np.uint8)
+        cv2.line(tile, (0, floor_v), (w - 1, floor_v), (200, 200, 200), 1)
+        text = f"{b.id} {b.height_m * 100:.0f}cm {b.weight_kg:.0f}kg"
+        cv2.putText(tile, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (40, 40, 40), 1, cv2.LINE_AA)
+        r, c = divmod(k, SHEET_COLUMNS)
+        sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = tile
+    if not cv2.imwrite(str(path), sheet, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
+        raise ValueError(f"{path}: could not write the image (unknown extension or folder?)")
+    return sheet

@@ -34,6 +34,11 @@ transforms do). Model pixels that an offset moves outside the image count as obs
 background, with the weight of the nearest image pixel (edge replication); the fast and the
 reference paths use this one definition.
 
+Distance transforms are exact Euclidean ones (Felzenszwalb and Huttenlocher's lower envelope
+of parabolas) in Numba, equal to ``scipy.ndimage.distance_transform_edt`` and, here, faster
+than single-threaded ``cv2.distanceTransform(..., DIST_MASK_PRECISE)``; the inner terms are
+computed on the silhouette's bounding box only.
+
 Silhouettes that are empty or fill the whole image have no contour; their weight map is 1
 everywhere (plain XOR) for every kind.
 
@@ -56,6 +61,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, Sequence
 
+import cv2
 import numba
 import numpy as np
 
@@ -171,16 +177,18 @@ def pyramid(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     -------
     tuple of (H/4, W/4), (H/2, W/2), (H, W) bool ndarrays
         Each coarse pixel is the area average of its block thresholded at 0.5
-        (:func:`downsample`); both coarse levels are taken from the finest one directly.
+        (:func:`downsample`, here via ``cv2.resize`` with ``INTER_AREA``, which is the exact
+        block mean for integer factors); both coarse levels come from the finest one directly.
     """
     mask = _check_mask(mask)
     if mask.shape[0] % 4 or mask.shape[1] % 4:
         raise ValueError(f"mask shape must be divisible by 4, got {mask.shape}")
-    return (
-        _block_majority(mask, 4, PYRAMID_THRESHOLD),
-        _block_majority(mask, 2, PYRAMID_THRESHOLD),
-        mask.copy(),
-    )
+    H, W = mask.shape
+    f = mask.astype(np.float32)
+    # INTER_AREA with an integer factor is the exact block mean (k / 4 and k / 16 in float32).
+    half = cv2.resize(f, (W // 2, H // 2), interpolation=cv2.INTER_AREA)
+    quarter = cv2.resize(f, (W // 4, H // 4), interpolation=cv2.INTER_AREA)
+    return quarter >= PYRAMID_THRESHOLD, half >= PYRAMID_THRESHOLD, mask.copy()
 
 
 # --------------------------------------------------------------------------- row runs

@@ -41,7 +41,7 @@ import json
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import cv2
@@ -82,7 +82,8 @@ OUTSIDE_RENDER_SCALE = 0.25
 #: (the mesh must stay in front of the renderer's near plane).
 NEAR_M = 0.5
 
-#: Direction the light travels in the world (from above, behind the camera, a little left).
+#: Direction the light travels in the world: down, away from the default camera and to the
+#: image's right (the light is above, behind the camera, to the left).
 LIGHT_DIRECTION = np.array([0.35, -1.0, -0.45]) / np.linalg.norm([0.35, -1.0, -0.45])
 AMBIENT = 0.4
 #: Shadow: background brightness factor lost under a full shadow, and its blur in metres
@@ -101,7 +102,7 @@ NOISE_PAD = 32
 #: Flicker: two sines of these frequency ranges (Hz) and weights.
 FLICKER_HZ = ((0.15, 0.5), (0.6, 1.5))
 FLICKER_WEIGHTS = (0.65, 0.35)
-#: Scripted motions and clips are resampled from their own rate; clips are at this rate.
+#: Highest output frame rate: that of the mocap clips, which are subsampled, never interpolated.
 MOCAP_FPS = 120.0
 
 #: Garment of each body part (body.PARTS names); "skin" parts are bare: short sleeves.
@@ -129,6 +130,8 @@ _SHADOW_ENDS = np.array([[INDEX[a], INDEX[b]] for a, b, _ in _SHADOW_SEGMENTS])
 _REFERENCE_HEIGHT_M = 1.70
 #: Unit circle in the ground plane, 8 points: the cross-section of a shadow capsule's end.
 _RING = np.stack([np.cos(np.arange(8) * np.pi / 4), np.zeros(8), np.sin(np.arange(8) * np.pi / 4)], axis=-1)
+for _a in (LIGHT_DIRECTION, _SHADOW_ENDS, _RING):
+    _a.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -314,14 +317,22 @@ def clip_path(clip: str, *, directory: str | Path | None = None) -> Path:
     raise ValueError(f"clip {clip!r} not found in {folder}")
 
 
-def clip_poses(clip: str, skeleton, *, fps: float, directory: str | Path | None = None) -> np.ndarray:
-    """A mocap clip retargeted to ``skeleton`` and subsampled to ``fps``.
+def clip_poses(path: str | Path, skeleton, *, fps: float) -> np.ndarray:
+    """A mocap clip retargeted to ``skeleton`` and subsampled to ``fps`` (nearest frame).
+
+    Parameters
+    ----------
+    path : str or Path
+        The clip's BVH file (see :func:`clip_path`).
+    skeleton : Skeleton
+    fps : float
+        At most the clip's own rate.
 
     Returns
     -------
     (F, 78) float64 ndarray
     """
-    poses, src_skeleton, src_fps = mocap.load_clip(clip_path(clip, directory=directory))
+    poses, src_skeleton, src_fps = mocap.load_clip(path)
     if fps > src_fps + 1e-9:
         raise ValueError(f"fps must be at most the clip's own {src_fps:g}, got {fps:g}")
     idx = np.round(np.arange(0.0, len(poses) - 0.5, src_fps / fps)).astype(np.int64)
@@ -603,6 +614,23 @@ class _FrameSink:
             self.writer.release()
 
 
+def _person_frame(background: np.ndarray, body, pose: np.ndarray, points: np.ndarray,
+                  rotations: np.ndarray, camera: Camera, palette: np.ndarray, light_camera: np.ndarray,
+                  *, shadow: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The shaded person (and shadow) over a float32 BGR background; returns (image, mask)."""
+    labels, _, normals = render_buffers(body, pose, camera)
+    img = background.copy()
+    cast = shadow_mask(points, camera, height_m=body.height_m) if shadow else None
+    if cast is not None:
+        strength, region = cast
+        img[region] *= (1.0 - SHADOW_DARKEN * strength)[..., None]
+    head = rotations[INDEX["Head"]]
+    index, colour = shade(labels, normals, palette, light_camera=light_camera,
+                          head_up=camera.R @ head[:, 1], head_forward=camera.R @ head[:, 2])
+    img.reshape(-1, 3)[index] = colour
+    return img, labels > 0
+
+
 def _r(a: np.ndarray, digits: int) -> list:
     return np.round(np.asarray(a, dtype=np.float64), digits).tolist()
 
@@ -641,6 +669,12 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
     if sum(x is not None for x in (clip, motion, poses)) != 1:
         raise ValueError("give exactly one motion source: clip, motion or poses")
     cfg = config
+    # Cheap checks first: building the body models takes seconds.
+    path = clip_path(clip, directory=mocap_directory) if clip is not None else None
+    if motion is not None and motion not in motions.MOTIONS:
+        raise ValueError(f"motion must be one of {', '.join(motions.MOTIONS)}; got {motion!r}")
+    bg_name = cfg.background if cfg.background is not None else BACKGROUNDS[cfg.seed % len(BACKGROUNDS)]
+    background = load_background(bg_name, cfg.width, cfg.height).astype(np.float32)
     body_id = cfg.body if cfg.body is not None else DEFAULT_BODY
     body = body_mod.get_body(body_id)
     skel = body.skeleton
@@ -648,12 +682,15 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
     if (cam.width, cam.height) != (cfg.width, cfg.height):
         cam = cam.scaled(cfg.width, cfg.height)
 
-    if clip is not None:
-        src = clip_poses(clip, skel, fps=cfg.fps, directory=mocap_directory)
+    start_s = (cfg.frames[0] if cfg.frames is not None else 0) / cfg.fps
+    if path is not None:
+        src = clip_poses(path, skel, fps=cfg.fps)
         source = {"clip": clip, "held_out": clip in mocap.HELD_OUT_CLIPS}
     elif motion is not None:
         src, events = motions.scripted_with_events(motion, skel, fps=cfg.fps, seed=cfg.seed)
-        source = {"motion": motion, "events": [[e, s0, s1] for e, s0, s1 in events]}
+        # Gesture spans in scene seconds (they may start before the scene's first frame).
+        source = {"motion": motion,
+                  "events": [[e, round(s0 - start_s, 4), round(s1 - start_s, 4)] for e, s0, s1 in events]}
     else:
         src = np.asarray(poses, dtype=np.float64)
         if src.ndim != 2 or src.shape[1] != 78 or len(src) == 0:
@@ -663,6 +700,7 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
     if b > len(src):
         raise ValueError(f"frames {a}:{b} past the end of the motion ({len(src)} frames at {cfg.fps:g} fps)")
     placed = place(src[a:b], skel, cam, yaw_deg=cfg.yaw_deg, offset=cfg.offset)
+    placed = body_mod.put_on_floor(body, placed, per_frame=False)  # soles, not joints, on y = 0
     n = len(placed)
     hidden = np.zeros(n, bool)
     if cfg.hide is not None:
@@ -672,11 +710,10 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
     rng_look, rng_flicker, rng_noise, rng_bg_noise = (np.random.default_rng(s) for s in seeds)
     colours = random_colours(rng_look)
     palette = _palette_bgr(colours)
-    bg_name = cfg.background if cfg.background is not None else BACKGROUNDS[cfg.seed % len(BACKGROUNDS)]
-    background = load_background(bg_name, cfg.width, cfg.height).astype(np.float32)
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    (out / SCENE_FILE).unlink(missing_ok=True)  # written last: no scene.json = unfinished
     (out / MASKS_DIR).mkdir(exist_ok=True)
     for old in (out / MASKS_DIR).glob("*.png"):
         old.unlink()
@@ -686,7 +723,6 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
     joints3 = contract_joints(points)
     joints2 = cam.project(joints3)
     light_cam = cam.R @ -LIGHT_DIRECTION
-    head = INDEX["Head"]
     cam_z = cam.world_to_camera(points)[..., 2]
 
     gains = flicker_gains(n + cfg.background_frames, fps=cfg.fps, amplitude=cfg.flicker, rng=rng_flicker)
@@ -701,20 +737,10 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
     try:
         with open(out / TRUTH_FILE, "w") as truth:
             for i in range(n):
-                img = background.copy()
-                mask = np.zeros((cfg.height, cfg.width), bool)
-                fraction = 0.0
+                img, mask, fraction = background, np.zeros((cfg.height, cfg.width), bool), 0.0
                 if not hidden[i] and cam_z[i].min() > NEAR_M:
-                    labels, _, normals = render_buffers(body, placed[i], cam)
-                    mask = labels > 0
-                    shadow = shadow_mask(points[i], cam, height_m=body.height_m) if cfg.shadow else None
-                    if shadow is not None:
-                        strength, region = shadow
-                        img[region] *= (1.0 - SHADOW_DARKEN * strength)[..., None]
-                    index, colour = shade(labels, normals, palette, light_camera=light_cam,
-                                          head_up=cam.R @ rotations[i, head, :, 1],
-                                          head_forward=cam.R @ rotations[i, head, :, 2])
-                    img.reshape(-1, 3)[index] = colour
+                    img, mask = _person_frame(background, body, placed[i], points[i], rotations[i], cam,
+                                              palette, light_cam, shadow=cfg.shadow)
                     fraction = _inside_fraction(body, placed[i], cam, mask)
                 visible[i] = fraction >= VISIBLE_FRACTION
                 sink.write(_finish(img, gains[i], noise))
@@ -753,7 +779,7 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
         "background_video": bg_sink.path.name,
         "background_image": str(bg_name),
         "colours_rgb": {k: [round(c, 1) for c in v] for k, v in colours.items()},
-        "config": {k: v for k, v in asdict(cfg).items() if k != "camera"} | {"body": body_id},
+        "config": {f.name: getattr(cfg, f.name) for f in fields(cfg) if f.name != "camera"} | {"body": body_id},
     }
     (out / SCENE_FILE).write_text(json.dumps(info, indent=1))
     log.info("synthesized %d frames (%d visible) into %s", n, int(visible.sum()), out)

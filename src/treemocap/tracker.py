@@ -89,6 +89,8 @@ class TrackerConfig:
     offset_radius : (int, int, int)
         Offsets searched per node at each level, pixels of the level (top around 0, lower
         levels around twice the parent's best).
+    refine_top : int
+        Top-level nodes (best at zero offset) that get the top level's offset search.
     min_area : float
         Fewest foreground pixels, as a fraction of the 320x240 image, to count as a person.
     frontal_bias : float
@@ -101,6 +103,7 @@ class TrackerConfig:
     sigma_rel: float = 0.12
     offset_radius: tuple[int, int, int] = (2, 1, 1)
     min_area: float = 0.004
+    refine_top: int = 96
     frontal_bias: float = 1.0
 
     def __post_init__(self) -> None:
@@ -228,10 +231,14 @@ class Tracker:
         def lik(level: int, nodes: np.ndarray) -> np.ndarray:
             runs = tree.levels[level].runs
             if level == 0:
-                d = distances(fw, 0, runs, indices=nodes, offsets=grids[0])
+                # all nodes at the aligned position, then the offset search on the best few
+                dmin = distances(fw, 0, runs, indices=nodes)[:, 0]
+                off = np.zeros((nodes.size, 2), np.int64)
+                sel = np.argsort(dmin, kind="stable")[:cfg.refine_top]
+                d = distances(fw, 0, runs, indices=nodes[sel], offsets=grids[0])
                 k = np.argmin(d, axis=1)
-                dmin = d[np.arange(d.shape[0]), k]
-                off = grids[0][k]
+                dmin[sel] = d[np.arange(sel.size), k]
+                off[sel] = grids[0][k]
             else:
                 prev_nodes, prev_off = found[level - 1]
                 lookup = dict(zip(prev_nodes.tolist(), range(prev_nodes.size)))
@@ -346,20 +353,34 @@ class Tracker:
 def estimate_height(masks: list[np.ndarray], camera: Camera) -> float | None:
     """Subject height in metres from upright silhouettes (240x320) seen by ``camera``.
 
-    The lowest pixel gives the ground point; the top pixel's ray is met with the vertical
-    plane through it facing the camera. Returns the median over frames, or None.
+    The lowest pixel gives a ground point, corrected by where that pixel falls for a model
+    standing upright at a known place (the toes reach forward and the soles' front edge is
+    what the camera sees lowest); the top pixel's ray is met with the vertical plane
+    through the subject's feet facing the camera. Returns the median over frames, or None.
     """
+    from .body import neutral_pose, put_on_floor, select_body
+    from .render import render_silhouettes
+    from .tree import canonical_anchor
+
     cam = camera.scaled(*TRACK_RESOLUTION)
+    ref = select_body(height=1.70)
+    anchor, facing = canonical_anchor(cam)
+    pose = neutral_pose(arm_down_deg=70.0)
+    pose[0], pose[2] = anchor[0], anchor[2]
+    from .mocap import heading, set_heading
+
+    pose = put_on_floor(ref, set_heading(pose[None], heading(pose[None]) + facing), per_frame=True)
+    foot = foot_pixels(render_silhouettes(ref, pose, cam))[0]
+    toe = cam.ground_point(foot) - anchor if np.all(np.isfinite(foot)) else np.zeros(3)
     c = cam.center
     hs = []
     for m in masks:
         rows = np.flatnonzero(m.sum(axis=1) >= 2)
         if rows.size < 10 or rows[-1] >= m.shape[0] - 2 or rows[0] <= 1:
             continue
-        vb, vt = rows[-1], rows[0]
-        ub = np.flatnonzero(m[vb]).mean()
+        vt = rows[0]
         ut = np.flatnonzero(m[vt]).mean()
-        g = cam.ground_point(np.array([ub, vb + 0.5]))
+        g = cam.ground_point(foot_pixels(m[None])[0]) - toe
         if not np.all(np.isfinite(g)):
             continue
         n = c - g

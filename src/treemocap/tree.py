@@ -27,7 +27,7 @@ Canonical placement
 -------------------
 Model silhouettes are rendered with the root above the ground point ``anchor`` (the world
 origin when the camera sees it 1-10 m ahead, else the ground point 3 m ahead of the camera),
-feet on the ground, heading measured from "facing the camera". The tracker warps each
+the lowest mesh vertex on the ground, heading measured from "facing the camera". The tracker warps each
 observed silhouette into this placement.
 """
 
@@ -456,6 +456,7 @@ def build_tree(body, camera: Camera, *, mocap_dir: str | Path | None = None,
     -------
     PoseTree
     """
+    from .body import put_on_floor
     from .mocap import heading, load_pose_database, set_heading
 
     t0 = time.perf_counter()
@@ -463,7 +464,7 @@ def build_tree(body, camera: Camera, *, mocap_dir: str | Path | None = None,
     cam = camera.scaled(*TRACK_RESOLUTION)
     anchor, facing = canonical_anchor(cam)
     db = database if database is not None else load_pose_database(mocap_dir)
-    poses = db.poses(body.skeleton)
+    poses = put_on_floor(body, db.poses(body.skeleton), per_frame=True)
     poses = set_heading(poses, heading(poses) + facing)
     poses[:, 0] += anchor[0]
     poses[:, 2] += anchor[2]
@@ -633,3 +634,39 @@ def tree_summary(tree: PoseTree) -> dict:
             "mean_radius": [float(lv.radius.mean()) for lv in tree.levels],
             "runs_mb": sum(lv.runs.nbytes for lv in tree.levels) / 1e6,
             "build_s": tree.info.get("build_s"), "times_s": tree.info.get("times_s")}
+
+
+def tree_sheet(tree: PoseTree, path: str | Path, *, rows: int = 6, children: int = 6, seed: int = 0) -> None:
+    """Draw sample top nodes with their middle children and a middle node's bottom children
+    (like the paper's Figure 2) to a PNG.
+
+    Each row: a top node (80x60, shown enlarged), its first ``children`` middle nodes
+    (160x120), then the bottom nodes (320x240) of the first middle child.
+    """
+    import cv2
+
+    cell = (120, 160)  # rows, cols of one drawn silhouette
+    rng = np.random.default_rng(seed)
+    top = tree.levels[0]
+    picks = rng.choice(len(top), size=min(rows, len(top)), replace=False)
+    canvas = np.full((len(picks) * (cell[0] + 8) + 8, (2 * children + 2) * (cell[1] + 8) + 8, 3), 255, np.uint8)
+
+    def paint(level: int, node: int, r: int, c: int, colour) -> None:
+        m = runs_to_masks(tree.levels[level].runs.subset([node]))[0].astype(np.uint8)
+        img = cv2.resize(m, (cell[1], cell[0]), interpolation=cv2.INTER_NEAREST)
+        y, x = 8 + r * (cell[0] + 8), 8 + c * (cell[1] + 8)
+        tile = np.full((cell[0], cell[1], 3), 235, np.uint8)
+        tile[img > 0] = colour
+        canvas[y:y + cell[0], x:x + cell[1]] = tile
+
+    for r, t in enumerate(picks):
+        paint(0, int(t), r, 0, (40, 40, 160))
+        mids = top.children(int(t))[:children]
+        for c, m in enumerate(mids):
+            paint(1, int(m), r, 1 + c, (40, 140, 40))
+        if mids.size:
+            for c, b in enumerate(tree.levels[1].children(int(mids[0]))[:children]):
+                paint(2, int(b), r, 2 + children + c, (150, 80, 20))
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), canvas):
+        raise ValueError(f"{path}: cannot write image")

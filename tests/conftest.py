@@ -1,0 +1,62 @@
+"""Shared fixtures: an isolated cache, a tiny mocap folder and a small pose tree."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SHARED_MOCAP = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap"
+#: Clips of the tiny mocap folder used by end-to-end tests (small, varied, not held out).
+TINY_CLIPS = ("02/02_04.bvh", "05/05_04.bvh", "07/07_01.bvh")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _isolated_cache(tmp_path_factory):
+    """Every test session writes caches to its own folder unless CI chose one."""
+    if not os.environ.get("TREEMOCAP_CACHE"):
+        os.environ["TREEMOCAP_CACHE"] = str(tmp_path_factory.mktemp("cache"))
+    yield
+
+
+@pytest.fixture(scope="session")
+def shared_mocap() -> Path:
+    if not SHARED_MOCAP.is_dir():
+        pytest.skip("shared mocap data not found")
+    return SHARED_MOCAP
+
+
+@pytest.fixture(scope="session")
+def tiny_mocap(shared_mocap, tmp_path_factory) -> Path:
+    """A mocap folder with three short clips."""
+    d = tmp_path_factory.mktemp("mocap")
+    for rel in TINY_CLIPS:
+        (d / Path(rel).parent).mkdir(parents=True, exist_ok=True)
+        shutil.copy(shared_mocap / "bvh" / rel, d / rel)
+    return d
+
+
+@pytest.fixture(scope="session")
+def small_database(shared_mocap):
+    """About 600 poses from three clips (every 6th frame), frontal headings as captured."""
+    from treemocap.mocap import PoseDatabase, load_clip
+
+    parts = [load_clip(shared_mocap / "bvh" / rel)[0][::6, 3:] for rel in TINY_CLIPS]
+    ang = np.concatenate(parts).astype(np.float32)
+    n = len(ang)
+    return PoseDatabase(ang, np.repeat(np.arange(len(parts)), [len(p) for p in parts]).astype(np.int32),
+                        np.zeros(n, np.int32), tuple(Path(r).stem for r in TINY_CLIPS))
+
+
+@pytest.fixture(scope="session")
+def small_tree(small_database):
+    """A pose tree of body M04 seen by the default camera, built from ``small_database``."""
+    from treemocap.body import get_body
+    from treemocap.camera import default_camera
+    from treemocap.tree import TreeConfig, build_tree
+
+    return build_tree(get_body("M04"), default_camera(), database=small_database,
+                      config=TreeConfig(thresholds=(0.02, 0.012, 0.005)))

@@ -1,0 +1,139 @@
+"""End-to-end `treemocap track` on a short synthetic scene, and its bad-input errors."""
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from treemocap.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory, tiny_mocap):
+    from treemocap.synth import SynthConfig, synthesize
+
+    d = tmp_path_factory.mktemp("scene")
+    return synthesize(d, clip="05_04", mocap_directory=tiny_mocap,
+                      config=SynthConfig(width=320, height=240, body="W06", frames=(30, 50), seed=2,
+                                         background_frames=8))
+
+
+@pytest.fixture(scope="module")
+def tracked(scene, tiny_mocap, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out")
+    res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
+                              "--camera", str(scene.path / "camera.json"), "--body", "M04",
+                              "--out", str(out / "poses.jsonl"), "--bvh", str(out / "poses.bvh"),
+                              "--overlay", str(out / "overlay.mp4"), "--mocap", str(tiny_mocap)])
+    return res, out
+
+
+def test_track_writes_every_output(tracked, scene):
+    res, out = tracked
+    assert res.exit_code == 0, res.output
+    lines = [json.loads(l) for l in (out / "poses.jsonl").read_text().splitlines()]
+    assert [l["frame"] for l in lines] == list(range(scene.n_frames))
+    found = [l for l in lines if l["joints_3d"] is not None]
+    assert len(found) >= scene.n_frames - 1
+    rec = found[-1]
+    assert set(rec["joints_3d"]) >= {"pelvis", "head", "left_wrist", "right_ankle"}
+    assert set(rec) >= {"frame", "time_s", "joints_3d", "joints_2d", "root", "occluded", "ms"}
+    assert set(rec["ms"]) >= {"capture", "pose", "total"}
+    assert "pose" in res.output or "capture" in res.output  # the timing table
+    cap = cv2.VideoCapture(str(out / "overlay.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == scene.n_frames
+
+
+def test_track_accuracy_is_plausible(tracked, scene):
+    from treemocap.evaluate import evaluate_scene
+
+    m = evaluate_scene(scene, tracked[1] / "poses.jsonl")
+    assert m.mpjpe_mm < 250  # a tiny tree and another body: generous
+    assert m.error_2d_px < 25
+
+
+def test_bvh_reads_back_with_an_independent_parser(tracked):
+    import bvhio
+
+    from treemocap.body import get_body
+    from treemocap.skeleton import NAMES, joint_positions
+
+    out = tracked[1]
+    lines = [json.loads(l) for l in (out / "poses.jsonl").read_text().splitlines()]
+    root = bvhio.readAsHierarchy(str(out / "poses.bvh"))
+    last = max(i for i, l in enumerate(lines) if l["joints_3d"])
+    root.loadPose(last)
+    world = {j.Name: np.array(j.PositionWorld) for j, _, _ in root.layout()}
+    rec = lines[last]
+    assert np.allclose(world["Hips"], rec["joints_3d"]["pelvis"], atol=2e-3)
+    assert np.allclose(world["LeftForeArm"], rec["joints_3d"]["left_elbow"], atol=2e-3)
+    assert np.allclose(world["RightFoot"], rec["joints_3d"]["right_ankle"], atol=2e-3)
+
+
+def _fail(args):
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output
+    return res.output
+
+
+def test_bad_inputs_exit_2(scene, tmp_path, tiny_mocap):
+    base = ["--out", str(tmp_path / "p.jsonl"), "--mocap", str(tiny_mocap), "--body", "M04"]
+    assert "not found" in _fail(["track", str(tmp_path / "missing.mp4"), "--background", str(scene.background), *base])
+    bad = tmp_path / "bad.mp4"
+    bad.write_text("not a video")
+    assert "bad.mp4" in _fail(["track", str(bad), "--background", str(scene.background), *base])
+    cam = json.loads((scene.path / "camera.json").read_text())
+    del cam["fx"]
+    (tmp_path / "cam.json").write_text(json.dumps(cam))
+    assert "'fx'" in _fail(["track", str(scene.video), "--background", str(scene.background),
+                            "--camera", str(tmp_path / "cam.json"), *base])
+    big = tmp_path / "bg.png"
+    cv2.imwrite(str(big), np.zeros((100, 100, 3), np.uint8))
+    assert "background" in _fail(["track", str(scene.video), "--background", str(big), *base])
+    assert "--subject" in _fail(["track", str(scene.video), "--background", str(scene.background),
+                                 "--out", str(tmp_path / "p.jsonl"), "--subject", "tall"])
+    assert "body" in _fail(["track", str(scene.video), "--background", str(scene.background),
+                            "--out", str(tmp_path / "p.jsonl"), "--body", "X99"]).lower()
+    assert "distance" in _fail(["track", str(scene.video), "--background", str(scene.background),
+                                *base, "--distance", "chamfer"])
+
+
+def test_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypatch):
+    from treemocap import tracker
+
+    real = tracker.Tracker.process_mask
+
+    def boom(self, mask, frame, time_s):
+        if frame == 5:
+            raise ValueError("frame 5: injected failure")
+        return real(self, mask, frame, time_s)
+
+    monkeypatch.setattr(tracker.Tracker, "process_mask", boom)
+    out = tmp_path / "p.jsonl"
+    res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
+                              "--camera", str(scene.path / "camera.json"), "--body", "M04", "--out", str(out),
+                              "--mocap", str(tiny_mocap), "--bvh", str(tmp_path / "p.bvh")])
+    assert res.exit_code == 2
+    assert [json.loads(l)["frame"] for l in out.read_text().splitlines()] == [0, 1, 2, 3, 4]
+    assert (tmp_path / "p.bvh").exists()
+
+
+def test_silhouettes_input_and_person_leaving(scene, tmp_path, tiny_mocap):
+    masks = tmp_path / "masks"
+    shutil.copytree(scene.path / "masks", masks)
+    first = sorted(masks.iterdir())[3]
+    cv2.imwrite(str(first), np.zeros((240, 320), np.uint8))  # nobody in frame 3
+    out = tmp_path / "s.jsonl"
+    res = runner.invoke(app, ["track", str(masks), "--silhouettes", "--camera", str(scene.path / "camera.json"),
+                              "--body", "M04", "--out", str(out), "--mocap", str(tiny_mocap), "--fps", "30"])
+    assert res.exit_code == 0, res.output
+    lines = [json.loads(l) for l in out.read_text().splitlines()]
+    assert lines[3]["joints_3d"] is None and lines[3]["joints_2d"] is None
+    assert lines[4]["joints_3d"] is not None
+    assert lines[1]["time_s"] == pytest.approx(1 / 30, abs=1e-3)

@@ -1,0 +1,87 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from treemocap.bvh import bvh_skeleton, bvh_to_poses, read_bvh
+from treemocap.skeleton import (CONTRACT_NAMES, N_POINTS, NAMES, PARENTS, POSE_DIM, contract_joints,
+                                euler_zyx_to_matrix, forward_kinematics, matrix_to_euler_zyx)
+
+
+def test_hierarchy_is_topologically_sorted():
+    assert PARENTS[0] == -1
+    assert all(0 <= PARENTS[j] < j for j in range(1, N_POINTS))
+    assert len(NAMES) == N_POINTS == 30
+    assert len(CONTRACT_NAMES) == 15
+
+
+@given(st.lists(st.floats(-3.1, 3.1), min_size=3, max_size=3))
+def test_euler_matches_scipy_and_inverts(a):
+    a = np.array(a)
+    m = euler_zyx_to_matrix(a)
+    ref = Rotation.from_euler("ZYX", a).as_matrix()  # intrinsic Z, then Y, then X = Rz Ry Rx
+    assert np.allclose(m, ref, atol=1e-12)
+    back = euler_zyx_to_matrix(matrix_to_euler_zyx(m))
+    assert np.allclose(back, m, atol=1e-9)
+
+
+def _reference_fk(clip, frame: int) -> dict[str, np.ndarray]:
+    """Joint positions straight from the BVH offsets and channels, with scipy rotations."""
+    unit = 0.0254 / 0.45
+    starts = clip.channel_index
+    glob_r, glob_p, out = {}, {}, {}
+    for j, name in enumerate(clip.names):
+        ch = clip.channels[j]
+        vals = clip.motion[frame, starts[j]:starts[j] + len(ch)]
+        rot = [(c[0], v) for c, v in zip(ch, vals) if c.endswith("rotation")]
+        local = Rotation.from_euler("".join(a for a, _ in rot), [v for _, v in rot], degrees=True) if rot else Rotation.identity()
+        off = clip.offsets[j] * unit
+        p = PARENTS_OF(clip, j)
+        if p < 0:
+            pos = np.array([vals[ch.index(f"{a}position")] for a in "XYZ"]) * unit + off
+            glob_r[j] = local
+        else:
+            pos = glob_p[p] + glob_r[p].apply(off)
+            glob_r[j] = glob_r[p] * local
+        glob_p[j] = pos
+        out[name] = pos
+    return out
+
+
+def PARENTS_OF(clip, j):
+    return int(clip.parents[j])
+
+
+def test_fk_matches_independent_bvh_reference(shared_mocap):
+    clip = read_bvh(shared_mocap / "bvh" / "05" / "05_04.bvh")
+    sk = bvh_skeleton(clip)
+    poses = bvh_to_poses(clip)
+    pos, rot = forward_kinematics(sk, poses[[1, 300, 900]])
+    for k, f in enumerate((1, 300, 900)):
+        ref = _reference_fk(clip, f)
+        for name in ("Hips", "LeftFoot", "RightHand", "Head", "LeftToeBase", "RightForeArm"):
+            assert np.allclose(pos[k, NAMES.index(name)], ref[name], atol=1e-9), name
+        # the collapsed (rigid) finger chain keeps its length from the wrist
+        chain = sum(np.linalg.norm(clip.offsets[clip.names.index(n)]) for n in ("LeftHandIndex1", "LeftHandIndex1/End Site"))
+        hand = np.linalg.norm(pos[k, NAMES.index("LeftHandEnd")] - pos[k, NAMES.index("LeftHand")])
+        assert hand == pytest.approx(chain * 0.0254 / 0.45, rel=1e-9)
+        assert np.allclose(pos[k, NAMES.index("HeadTop")], ref["Head/End Site"], atol=1e-9)
+    assert np.allclose(rot @ np.swapaxes(rot, -1, -2), np.eye(3), atol=1e-9)
+
+
+def test_fk_single_pose_and_bad_shape(shared_mocap):
+    sk = bvh_skeleton(read_bvh(shared_mocap / "bvh" / "07" / "07_01.bvh"))
+    p, r = forward_kinematics(sk, np.zeros(POSE_DIM))
+    assert p.shape == (30, 3) and r.shape == (30, 3, 3)
+    with pytest.raises(ValueError, match="78 columns"):
+        forward_kinematics(sk, np.zeros((2, 10)))
+
+
+def test_contract_joints_head_is_midpoint():
+    pos = np.random.default_rng(0).normal(size=(4, 30, 3))
+    j = contract_joints(pos)
+    assert j.shape == (4, 15, 3)
+    h = CONTRACT_NAMES.index("head")
+    assert np.allclose(j[:, h], 0.5 * (pos[:, NAMES.index("Head")] + pos[:, NAMES.index("HeadTop")]))
+    assert np.allclose(j[:, CONTRACT_NAMES.index("left_elbow")], pos[:, NAMES.index("LeftForeArm")])

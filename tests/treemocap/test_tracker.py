@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+
+from treemocap.body import get_body
+from treemocap.camera import default_camera
+from treemocap.mocap import load_clip, place_on_ground, retarget
+from treemocap.render import render_silhouettes
+from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
+from treemocap.tracker import Tracker, TrackerConfig, estimate_height, occluded_mask
+
+
+def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2)):
+    """Silhouettes of clip 05_04 at frames between the tree's samples, moved on the ground."""
+    p, sk, _ = load_clip(shared_mocap / "bvh" / "05" / "05_04.bvh")
+    p = place_on_ground(body.skeleton, retarget(p[frames], sk, body.skeleton), per_frame=False)
+    p[:, 0] += shift[0] - p[0, 0]
+    p[:, 2] += shift[1] - p[0, 2]
+    cam = default_camera()
+    masks = render_silhouettes(body, p, cam.scaled(320, 240))
+    truth = contract_joints(forward_kinematics(body.skeleton, p)[0])
+    return cam, masks, truth, p
+
+
+def test_tracks_a_short_sequence(small_tree, shared_mocap):
+    body = get_body("M04")
+    cam, masks, truth, poses = _sequence(shared_mocap, body)
+    tr = Tracker(small_tree, cam)
+    errs, roots = [], []
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+        assert r.joints_3d is not None and r.joints_2d.shape == (15, 2)
+        errs.append(np.linalg.norm(r.joints_3d - truth[i], axis=1).mean())
+        roots.append(np.linalg.norm(r.root[[0, 2]] - poses[i, [0, 2]]))
+    assert np.mean(errs) < 0.12, np.mean(errs)
+    assert np.median(roots) < 0.10
+
+
+def test_recovers_after_the_person_is_hidden(small_tree, shared_mocap):
+    body = get_body("M04")
+    cam, masks, truth, _ = _sequence(shared_mocap, body)
+    masks = masks.copy()
+    masks[10:20] = False
+    tr = Tracker(small_tree, cam)
+    err = []
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+        err.append(np.nan if r.joints_3d is None else np.linalg.norm(r.joints_3d - truth[i], axis=1).mean())
+    err = np.array(err)
+    assert np.isnan(err[10:20]).all()
+    assert np.nanmin(err[20:25]) < 0.10
+
+
+def test_plain_dynamics_and_distances_run(small_tree, shared_mocap):
+    body = get_body("M04")
+    cam, masks, truth, _ = _sequence(shared_mocap, body, frames=slice(3, 60, 6))
+    for cfg in (TrackerConfig(dynamics="plain"), TrackerConfig(distance="xor"), TrackerConfig(distance="wxor")):
+        tr = Tracker(small_tree, cam, cfg)
+        r = [tr.process_mask(m, i, 0.0) for i, m in enumerate(masks)]
+        assert all(x.joints_3d is not None for x in r)
+    with pytest.raises(ValueError, match="distance"):
+        TrackerConfig(distance="chamfer")
+
+
+def test_occluded_mask_maps_parts_to_joints():
+    from treemocap.body import PARTS
+
+    hidden, inflate = occluded_mask(1 << PARTS.index("l_forearm"))
+    names = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
+    assert names == ["left_elbow"]
+    assert inflate[CONTRACT_NAMES.index("left_wrist")] and not inflate[CONTRACT_NAMES.index("right_wrist")]
+    assert not occluded_mask(0)[0].any()
+
+
+def test_estimate_height():
+    from treemocap.body import neutral_pose
+
+    from treemocap.body import put_on_floor
+
+    for bid, x in (("M10", 0.4), ("C03", -0.3), ("W01", 0.0)):
+        body = get_body(bid)
+        p = neutral_pose(arm_down_deg=70.0)
+        p[0], p[2] = x, 0.3
+        p = put_on_floor(body, p[None], per_frame=True)
+        m = render_silhouettes(body, p, default_camera().scaled(320, 240))
+        h = estimate_height(list(m), default_camera())
+        assert h == pytest.approx(body.height_m, rel=0.04), bid

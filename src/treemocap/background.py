@@ -81,8 +81,8 @@ class BackgroundConfig:
     """
 
     chroma_threshold: float = 5.0
-    intensity_threshold: float = 5.0
-    shadow_ratio: float = 0.45
+    intensity_threshold: float = 4.0
+    shadow_ratio: float = 0.55
     highlight_ratio: float = 1.35
     dark_intensity: float = 60.0
     chroma_std_floor: float = 0.006

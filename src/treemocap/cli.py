@@ -352,3 +352,42 @@ def posedb(
         t.add_row(name, f"{value:,}")
     t.caption = f"file {path.stat().st_size / 1e6:.1f} MB; build {db.build_s:.1f} s"
     Console().print(t)
+
+
+@app.command()
+@user_errors
+def bench(
+    out: Path = typer.Option(Path("report"), "--out", help="Report folder (index.html, report.md, plots)."),
+    quick: bool = typer.Option(False, "--quick", help="Two short scenes and four short Figure 4 runs."),
+    mocap: Optional[Path] = typer.Option(None, "--mocap", help="Mocap BVH folder (trees and clips)."),
+    only: Optional[str] = typer.Option(None, "--only", help="Comma-separated scene names (and/or figure4)."),
+    readme: Optional[Path] = typer.Option(None, "--readme",
+                                          help="README.md to refresh (default: ./README.md unless --quick)."),
+    work: Optional[Path] = typer.Option(None, "--work", help="Scene and tracking folder (default: <cache>/bench)."),
+    workers: int = typer.Option(2, "--workers", min=1, help="Processes for the Figure 4 runs."),
+) -> None:
+    """Benchmark accuracy and speed on synthetic scenes; write the report and the README table."""
+    from rich.table import Table
+
+    from .bench import SCENE_COLUMNS, run_bench, scene_rows
+
+    names = tuple(n.strip() for n in only.split(",") if n.strip()) if only else None
+    if readme is None and not quick and names is None:
+        readme = Path("README.md")
+    with _Bars() as bars:
+        result = run_bench(out, quick=quick, only=names, mocap_dir=mocap, work_dir=work, readme=readme,
+                           workers=workers, progress=bars)
+    t = Table(title=f"treemocap bench ({result.wall_s['total'] / 60:.1f} min)")
+    for col in SCENE_COLUMNS:
+        t.add_column(col, justify="left" if col in ("scene", "source", "body / tracked") else "right")
+    for row in scene_rows(result):
+        t.add_row(*[c.replace("**", "") for c in row])
+    Console().print(t)
+    for name, lo, hi, avg in result.timing:
+        Console().print(f"  {name:<8} min {lo:6.1f}  max {hi:6.1f}  avg {avg:6.1f} ms/frame")
+    if result.figure4:
+        f = result.figure4
+        Console().print("figure 4: " + "; ".join(
+            f"{c} " + "/".join(str(f["counts"][c][k]) for k in ("success", "error", "fail")) for c in f["configs"])
+            + " (success/error/fail)")
+    Console().print(f"wrote {out / 'index.html'}" + (f" and {readme}" if readme else ""))

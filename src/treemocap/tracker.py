@@ -10,7 +10,9 @@ point relative to its root), and a person at camera depth ``z`` looks like the c
 scaled by ``z0 / z`` about their ground point. The remaining misalignment is searched as
 image offsets per node, coarse to fine. The reported root is ``G`` plus the found offset,
 and the pose is turned by the difference between the viewing directions from ``G`` and
-from ``anchor``.
+from ``anchor``. A subject taller or shorter than the body model is followed by a slowly
+adapted size factor (silhouette height against the chosen node's), which scales the warp
+and the reported joints about the ground point.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import numpy as np
 from .body import PARTS
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma
-from .silhouette import DistanceConfig, distances, frame_weights
+from .silhouette import DistanceConfig, distances, frame_weights, runs_bbox
 from .skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
 from .tree import TRACK_RESOLUTION, PoseTree, foot_pixels
 
@@ -65,6 +67,11 @@ def _part_bits_to_joints() -> tuple[np.ndarray, np.ndarray]:
 
 _OWN, _MOVED = _part_bits_to_joints()
 
+#: Largest say, metres, of the pose's lowest point before/behind its root in the depth estimate.
+CONTACT_DEPTH_M = 0.12
+#: Weight of a new depth measurement against the running estimate (subjects move smoothly).
+DEPTH_SMOOTHING = 0.4
+
 
 def occluded_mask(bits: int) -> tuple[np.ndarray, np.ndarray]:
     """Occluded contract joints from a part bitmask: (joints in hidden parts, joints to inflate)."""
@@ -89,6 +96,9 @@ class TrackerConfig:
     offset_radius : (int, int, int)
         Offsets searched per node at each level, pixels of the level (top around 0, lower
         levels around twice the parent's best).
+    adapt_scale : bool
+        Follow the subject's size relative to the body model from silhouette heights and
+        scale the warp and the reported joints by it (a model of another size still fits).
     refine_top : int
         Top-level nodes (best at zero offset) that get the top level's offset search.
     min_area : float
@@ -103,8 +113,9 @@ class TrackerConfig:
     sigma_rel: float = 0.12
     offset_radius: tuple[int, int, int] = (2, 1, 1)
     min_area: float = 0.004
+    adapt_scale: bool = True
     refine_top: int = 96
-    frontal_bias: float = 1.0
+    frontal_bias: float = 3.0
 
     def __post_init__(self) -> None:
         if self.distance not in ("nwxor", "wxor", "xor"):
@@ -194,24 +205,59 @@ class Tracker:
         self._z0 = float(self.cam.world_to_camera(self._anchor)[2])
         self._g0 = self.cam.project(self._anchor)
         self._contact_offset = np.zeros(3)  # lowest point of the last pose relative to its root column
+        self._depth: float | None = None  # camera depth of the subject's ground point, m
+        self._prev_depth: float | None = None
         self._occluded_bits = 0
         self._frames_lost = 0
+        self._log_scale = 0.0  # log of subject size / model size
+        self._scale_updates = 0
+        self._node_rows = runs_bbox(tree.levels[2].runs)[:, [0, 2]]
 
     # -- alignment ------------------------------------------------------------------
-    def ground_position(self, mask: np.ndarray) -> tuple[np.ndarray, float] | None:
-        """The subject's ground point ``G`` and the scale ``k`` (z / z0), or None."""
+    def ground_position(self, mask: np.ndarray, contact_offset: np.ndarray | None = None, *,
+                        smooth: bool = True) -> tuple[np.ndarray, float] | None:
+        """The subject's ground point ``G`` and the warp scale ``k`` (z / z0), or None.
+
+        Depth comes from the lowest pixel (the body's lowest point on the ground) minus the
+        lowest point's offset from the root in the current pose estimate; when the feet are
+        cut off by the image's bottom edge the last depth is kept. The lateral position is
+        the silhouette's median column, which does not depend on the pose estimate, so a
+        wrong estimate cannot drag the alignment away.
+        """
+        offset = self._contact_offset if contact_offset is None else contact_offset
+        # how far the lowest point lies before or behind the root is what silhouettes tell
+        # worst (a stride seen from the front); bound its say in the depth
+        view = self.cam.R[2].copy()
+        view[1] = 0.0
+        view /= max(np.linalg.norm(view), 1e-9)
+        along = float(offset @ view)
+        offset = offset + (np.clip(along, -CONTACT_DEPTH_M, CONTACT_DEPTH_M) - along) * view
+        cols = np.flatnonzero(mask.any(axis=0))
+        if cols.size == 0:
+            return None
         foot = foot_pixels(mask[None])[0]
-        if not np.all(np.isfinite(foot)):
+        depth = None
+        if np.all(np.isfinite(foot)) and foot[1] < mask.shape[0] - 1.5:
+            g = self.cam.ground_point(foot)
+            if np.all(np.isfinite(g)):
+                depth = float(self.cam.world_to_camera(g - offset)[2])
+        if depth is None or not 0.3 < depth < 50:
+            depth = self._depth
+        elif self._depth is not None and smooth:
+            depth = self._depth + DEPTH_SMOOTHING * (depth - self._depth)
+        if depth is None:
             return None
-        g = self.cam.ground_point(foot)
-        if not np.all(np.isfinite(g)):
+        u_med = float(np.median(np.nonzero(mask)[1]))
+        # the ground point at this camera depth seen in the median column
+        x = (u_med - self.cam.cx) * depth / self.cam.fx
+        r, t = self.cam.R[:, 1], self.cam.t
+        if abs(r[1]) < 1e-6:
             return None
-        G = g - self._contact_offset
+        y = t[1] - (r[0] * (x - t[0]) + r[2] * (depth - t[2])) / r[1]
+        G = self.cam.R.T @ (np.array([x, y, depth]) - t)
         G[1] = 0.0
-        z = float(self.cam.world_to_camera(G)[2])
-        if not 0.3 < z < 50:
-            return None
-        return G, z / self._z0
+        self._depth = float(self.cam.world_to_camera(G)[2])
+        return G, self._depth / self._z0
 
     def canonical_mask(self, mask: np.ndarray, G: np.ndarray, k: float) -> np.ndarray:
         """Warp an observed (240, 320) mask into the canonical placement."""
@@ -273,6 +319,7 @@ class Tracker:
         time_s : float
         """
         res = FrameResult(frame, time_s, mask=mask)
+        self._prev_depth = self._depth
         area = mask.mean()
         gp = self.ground_position(mask) if area >= self.config.min_area else None
         if gp is None:
@@ -287,13 +334,15 @@ class Tracker:
         if fresh:
             # the first pose's own lowest point fixes the depth: redo the frame with it
             self.filter.reset()
+            self._depth = self._prev_depth = None
             gp = self.ground_position(mask)
             if gp is not None:
                 res = self._track(FrameResult(frame, time_s, mask=mask), mask, *gp)
         return res
 
     def _track(self, res: FrameResult, mask: np.ndarray, G: np.ndarray, k: float) -> FrameResult:
-        canon = self.canonical_mask(mask, G, k)
+        scale = math.exp(self._log_scale)
+        canon = self.canonical_mask(mask, G, k / scale)
         fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset)
         found: dict = {}
         lik = self._likelihood(fw, found)
@@ -310,7 +359,16 @@ class Tracker:
         off = found[2][1][j]
         d_best = float(found["d2"][j])
         pose_i = int(self.tree.levels[2].rep[node])
-        self._fill(res, pose_i, G, k, off)
+        # the chosen pose's own lowest point refines the depth of the reported root
+        rot, _ = self._view_rotation(G)
+        contact = self.tree.contact[pose_i].astype(np.float64) - self.tree.poses[pose_i, :3]
+        contact[1] = 0.0
+        self._contact_offset = scale * (rot @ contact)
+        self._depth = self._prev_depth
+        refined = self.ground_position(mask)
+        self._fill(res, pose_i, G if refined is None else refined[0], scale, off)
+        if self.config.adapt_scale:
+            self._adapt_scale(canon, node)
         res.node = node
         res.distance = d_best
         w = np.exp(self.filter.log_w)
@@ -319,24 +377,42 @@ class Tracker:
         res.spread_m = float(np.sqrt((w * ((f - mean) ** 2).sum(-1).mean(-1)).sum()))
         return res
 
-    def _fill(self, res: FrameResult, pose_i: int, G: np.ndarray, k: float, off: np.ndarray) -> None:
-        tree = self.tree
-        anchor = self._anchor
-        # offset in canonical pixels -> metres in the image plane at the canonical depth
-        s = np.array([off[0] / self.cam.fx, off[1] / self.cam.fy, 0.0]) * self._z0
-        dw = self.cam.R.T @ s
-        root_ground = G + np.array([dw[0], 0.0, dw[2]])
+    def _adapt_scale(self, canon: np.ndarray, node: int) -> None:
+        """Follow the subject's size relative to the model from silhouette heights."""
+        rows = np.flatnonzero(canon.any(axis=1))
+        if rows.size < 10 or rows[0] == 0 or rows[-1] == canon.shape[0] - 1:
+            return
+        top, bottom = self._node_rows[node]
+        r = (rows[-1] + 1 - rows[0]) / max(bottom - top, 1)
+        if not 0.75 < r < 1.33:
+            return
+        rate = 0.3 if self._scale_updates < 10 else 0.05
+        self._log_scale = float(np.clip(self._log_scale + rate * math.log(r), -0.5, 0.4))
+        self._scale_updates += 1
+
+    def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
+        """Rotation about +y (3, 3) and angle turning the canonical view into the view from ``ground``."""
         c = self.cam.center
-        dyaw = math.atan2(c[0] - root_ground[0], c[2] - root_ground[2]) - tree.facing_yaw
+        dyaw = math.atan2(c[0] - ground[0], c[2] - ground[2]) - self.tree.facing_yaw
         cy, sy = math.cos(dyaw), math.sin(dyaw)
-        rot = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-        rel = tree.joints[pose_i].astype(np.float64) - anchor
-        joints = rel @ rot.T + root_ground + np.array([0.0, dw[1], 0.0])
-        pose = tree.poses[pose_i].astype(np.float64).copy()
+        return np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]), dyaw
+
+    def _fill(self, res: FrameResult, pose_i: int, G: np.ndarray, scale: float, off: np.ndarray) -> None:
         from .mocap import heading, set_heading
 
+        tree = self.tree
+        anchor = self._anchor
+        # offset in canonical pixels -> metres in the image plane at the subject's depth
+        s = np.array([off[0] / self.cam.fx, off[1] / self.cam.fy, 0.0]) * self._z0 * scale
+        dw = self.cam.R.T @ s
+        root_ground = G + np.array([dw[0], 0.0, dw[2]])
+        lift = np.array([0.0, dw[1], 0.0])
+        rot, dyaw = self._view_rotation(root_ground)
+        rel = tree.joints[pose_i].astype(np.float64) - anchor
+        joints = scale * (rel @ rot.T) + root_ground + lift
+        pose = tree.poses[pose_i].astype(np.float64).copy()
         pose = set_heading(pose[None], heading(pose[None]) + dyaw)[0]
-        pose[:3] = (pose[:3] - anchor) @ rot.T + root_ground + np.array([0.0, dw[1], 0.0])
+        pose[:3] = (pose[:3] - anchor) @ rot.T + root_ground + lift
         res.joints_3d = joints
         res.joints_2d = self.camera.project(joints)
         res.root = pose[:3].copy()
@@ -345,9 +421,6 @@ class Tracker:
         self._occluded_bits = bits
         hidden, _ = occluded_mask(bits)
         res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
-        contact = tree.contact[pose_i].astype(np.float64) - tree.poses[pose_i, :3].astype(np.float64)
-        contact[1] = 0.0
-        self._contact_offset = rot @ contact
 
 
 def estimate_height(masks: list[np.ndarray], camera: Camera) -> float | None:
@@ -359,6 +432,7 @@ def estimate_height(masks: list[np.ndarray], camera: Camera) -> float | None:
     through the subject's feet facing the camera. Returns the median over frames, or None.
     """
     from .body import neutral_pose, put_on_floor, select_body
+    from .mocap import heading, set_heading
     from .render import render_silhouettes
     from .tree import canonical_anchor
 
@@ -367,8 +441,6 @@ def estimate_height(masks: list[np.ndarray], camera: Camera) -> float | None:
     anchor, facing = canonical_anchor(cam)
     pose = neutral_pose(arm_down_deg=70.0)
     pose[0], pose[2] = anchor[0], anchor[2]
-    from .mocap import heading, set_heading
-
     pose = put_on_floor(ref, set_heading(pose[None], heading(pose[None]) + facing), per_frame=True)
     foot = foot_pixels(render_silhouettes(ref, pose, cam))[0]
     toe = cam.ground_point(foot) - anchor if np.all(np.isfinite(foot)) else np.zeros(3)

@@ -71,15 +71,21 @@ class TreeConfig:
         Maximum within-cluster normalized XOR distance (fraction of the level's image) at the
         top, middle and bottom level.
     neighbours : int
+    eps : float
+        k-NN approximation factor.
         Candidate neighbours per item from the k-NN index (bounds the cluster size).
     pca_dims : int
         Dimension of the k-NN features.
+    knn_eps : float
+        Approximation factor of the k-NN search (scipy ``cKDTree.query(eps=...)``): candidates
+        only, every cluster is checked with exact distances.
     seed : int
     """
 
-    thresholds: tuple[float, float, float] = (0.012, 0.008, 0.003)
+    thresholds: tuple[float, float, float] = (0.035, 0.022, 0.01)
     neighbours: int = 24
     pca_dims: int = 24
+    knn_eps: float = 3.0
     seed: int = 0
 
 
@@ -316,6 +322,28 @@ def _greedy_clusters(offsets, row, start, end, items, nb, nbd, order, bound, max
     return label, n_clusters
 
 
+@numba.njit(cache=True)
+def _medoids(offsets, row, start, end, items, by, bounds):  # pragma: no cover - numba
+    n_clusters = bounds.size - 1
+    rep = np.empty(n_clusters, np.int64)
+    radius = np.empty(n_clusters, np.int64)
+    for c in range(n_clusters):
+        lo, hi = bounds[c], bounds[c + 1]
+        best, best_r = by[lo], 1 << 62
+        for a in range(lo, hi):
+            r = 0
+            for b in range(lo, hi):
+                if a != b:
+                    d = _pair_xor(offsets, row, start, end, items[by[a]], items[by[b]])
+                    if d > r:
+                        r = d
+            if r < best_r:
+                best, best_r = by[a], r
+        rep[c] = best
+        radius[c] = best_r
+    return rep, radius
+
+
 def _features(runs80: Runs, dims: int, rng: np.random.Generator) -> np.ndarray:
     """(n, dims) float32 PCA features of 40x30 block means of 80x60 silhouettes."""
     n = len(runs80)
@@ -330,7 +358,7 @@ def _features(runs80: Runs, dims: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def cluster_level(runs: Runs, items: np.ndarray, feats: np.ndarray, bound: float, *,
-                  neighbours: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  neighbours: int, eps: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cluster silhouettes under a maximum within-cluster distance.
 
     Parameters
@@ -358,7 +386,7 @@ def cluster_level(runs: Runs, items: np.ndarray, feats: np.ndarray, bound: float
     area = runs.shape[0] * runs.shape[1]
     bound_px = int(math.floor(bound * area))
     k = min(neighbours + 1, n)
-    _, nb = cKDTree(feats).query(feats, k=k, workers=-1)
+    _, nb = cKDTree(feats).query(feats, k=k, eps=eps, workers=-1)
     nb = np.asarray(nb, np.int64).reshape(n, k)[:, 1:] if k > 1 else np.zeros((n, 0), np.int64)
     nbd = np.empty(nb.shape, np.int64)
     _neighbour_xor(runs.offsets, runs.row, runs.start, runs.end, items.astype(np.int64), nb, nbd)
@@ -369,21 +397,11 @@ def cluster_level(runs: Runs, items: np.ndarray, feats: np.ndarray, bound: float
     order = np.lexsort((np.arange(n), -density)).astype(np.int64)
     label, n_clusters = _greedy_clusters(runs.offsets, runs.row, runs.start, runs.end,
                                          items.astype(np.int64), nb, nbd, order, bound_px, k)
-    rep = np.empty(n_clusters, np.int64)
-    radius = np.empty(n_clusters, np.float32)
-    by = np.argsort(label, kind="stable")
-    bounds = np.searchsorted(label[by], np.arange(n_clusters + 1))
-    for c in range(n_clusters):
-        mem = by[bounds[c]:bounds[c + 1]]
-        if mem.size == 1:
-            rep[c], radius[c] = mem[0], 0.0
-            continue
-        a = np.repeat(mem, mem.size)
-        b = np.tile(mem, mem.size)
-        d = pair_xor(runs, items[a], items[b]).reshape(mem.size, mem.size)
-        best = int(np.argmin(d.max(axis=1)))
-        rep[c] = mem[best]
-        radius[c] = d[best].max() / area
+    by = np.argsort(label, kind="stable").astype(np.int64)
+    bounds = np.searchsorted(label[by], np.arange(n_clusters + 1)).astype(np.int64)
+    rep, radius_px = _medoids(runs.offsets, runs.row, runs.start, runs.end, items.astype(np.int64),
+                              by, bounds)
+    radius = (radius_px / area).astype(np.float32)
     return label, rep, radius
 
 
@@ -493,7 +511,7 @@ def build_tree(body, camera: Camera, *, mocap_dir: str | Path | None = None,
     labels, reps, radii = [None] * 3, [None] * 3, [None] * 3
     for step, lv in enumerate((2, 1, 0)):
         lab, rep, rad = cluster_level(runs[lv], items, item_feats, config.thresholds[lv],
-                                      neighbours=config.neighbours)
+                                      neighbours=config.neighbours, eps=config.knn_eps)
         labels[lv], reps[lv], radii[lv] = lab, items[rep], rad
         items, item_feats = items[rep], item_feats[rep]
         if progress:

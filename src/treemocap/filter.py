@@ -7,8 +7,8 @@ Per frame (paper, eqs. 1-3, 8, 9):
   ``{(i, w_i)}`` (first-order Gaussian in pose space: ``f`` are the 15 joint positions
   relative to the root's ground point, metres; ``Sigma_l`` diagonal, per joint, learned from
   mocap, times ``m`` for joints of occluded parts (eq. 9), plus the level's cluster spread),
-  and ``U`` a uniform mixture (optionally biased towards facing the camera) that lets the
-  filter start without initialisation and recover after a loss;
+  and ``U`` a uniform mixture (weighted per node, e.g. towards facing the camera) that
+  lets the filter start without initialisation and recover after a loss;
 * **likelihood** ``exp(-d^2 / (2 sigma^2))`` of the silhouette distance ``d`` (eq. 3);
 * coarse to fine: the whole top level is evaluated; only the children of nodes whose
   posterior is within a factor of the best (and among the best ``expand``) are evaluated at
@@ -66,7 +66,8 @@ class FilterTree(Protocol):
     child_offsets: tuple[np.ndarray, np.ndarray, np.ndarray]  # per level, (n_l + 1,)
     features: tuple[np.ndarray, np.ndarray, np.ndarray]  # per level, (n_l, 45) float32 metres
     spread: tuple[float, float, float]  # per level, std of a cluster's poses about its node, m
-    top_prior: np.ndarray  # (n_0,) uniform-component weights of the top level, sum 1
+    bias: tuple[np.ndarray, np.ndarray, np.ndarray]  # per level (n_l,): weights of the uniform component
+    init_bias: tuple[np.ndarray, np.ndarray, np.ndarray]  # the same when the filter has no posterior yet
 
 
 #: ``likelihood(level, nodes) -> log-likelihood (M,)`` of the nodes of a level; the nodes of
@@ -170,7 +171,8 @@ class TreeFilter:
         tree = self.tree
         n_top = tree.child_offsets[0].size - 1
         nodes = np.arange(n_top, dtype=np.int64)
-        uni = np.log(np.maximum(tree.top_prior, 1e-300))
+        bias = tree.init_bias if self.nodes.size == 0 else tree.bias
+        uni = log_normalize(np.log(np.maximum(bias[0], 1e-300)))
         diag = FilterStep([], [], [])
         for level in range(3):
             prior = self._prior(level, nodes, joint_sigma, uni)
@@ -186,10 +188,12 @@ class TreeFilter:
             offs = tree.child_offsets[level]
             counts = offs[nodes[order] + 1] - offs[nodes[order]]
             children = np.concatenate([np.arange(offs[n], offs[n + 1]) for n in nodes[order]])
-            # The uniform component of a child: its parent's share split among siblings.
-            uni = np.repeat(uni[order] - np.log(np.maximum(counts, 1)), counts)
-            uni = log_normalize(uni)
+            # The uniform component of a child: its parent's share, split among the siblings
+            # by their own weights (a cluster can hold front and back views alike).
             nodes = children.astype(np.int64)
+            w = np.maximum(bias[level + 1][nodes], 1e-300)
+            sums = np.add.reduceat(w, np.concatenate([[0], np.cumsum(counts)[:-1]]))
+            uni = log_normalize(np.repeat(uni[order] - np.log(sums), counts) + np.log(w))
         keep = np.argsort(-post, kind="stable")[: cfg.keep]
         keep = keep[post[keep] >= post[keep[0]] - cfg.log_ratio]
         self.nodes = nodes[keep]

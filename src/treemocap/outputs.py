@@ -61,16 +61,21 @@ class JsonlWriter:
 
 
 class BvhCollector:
-    """Collects estimated poses and writes them as BVH; frames without a person repeat the last."""
+    """Collects estimated poses and writes them as BVH; frames without a person repeat the last.
+
+    The skeleton written is the body model's scaled by the tracker's size factor (fixed
+    after the first frames), so the file's joints are the reported ``joints_3d``.
+    """
 
     def __init__(self, path: str | Path, body: BodyModel, fps: float) -> None:
         self.path = Path(path)
         self.body = body
         self.fps = float(fps)
         self.poses: list[np.ndarray] = []
+        self.scales: list[float] = []
         self._pending = 0
 
-    def add(self, pose: np.ndarray | None) -> None:
+    def add(self, pose: np.ndarray | None, scale: float = 1.0) -> None:
         if pose is None:
             if self.poses:
                 self.poses.append(self.poses[-1])
@@ -81,12 +86,14 @@ class BvhCollector:
             self.poses.extend([pose] * self._pending)
             self._pending = 0
         self.poses.append(np.asarray(pose, float))
+        self.scales.append(float(scale))
 
     def close(self) -> None:
         if not self.poses:
             # no person was ever found: a valid file in the rest pose
             self.poses = [np.zeros(POSE_DIM)] * max(1, self._pending)
-        write_bvh(self.path, self.body.skeleton, np.stack(self.poses), frame_time=1.0 / self.fps)
+        scale = self.scales[-1] if self.scales else 1.0
+        write_bvh(self.path, self.body.skeleton.scaled(scale), np.stack(self.poses), frame_time=1.0 / self.fps)
 
 
 def draw_overlay(frame: np.ndarray, result, body: BodyModel | None, camera: Camera, *,

@@ -217,7 +217,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                 ms[k].append(v)
             out.write(res)
             if bvh:
-                bvh.add(res.pose)
+                bvh.add(res.pose, res.scale)
             n_tracked += res.joints_3d is not None
             if overlay or display:
                 now = time.perf_counter()

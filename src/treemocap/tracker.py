@@ -10,9 +10,9 @@ point relative to its root), and a person at camera depth ``z`` looks like the c
 scaled by ``z0 / z`` about their ground point. The remaining misalignment is searched as
 image offsets per node, coarse to fine. The reported root is ``G`` plus the found offset,
 and the pose is turned by the difference between the viewing directions from ``G`` and
-from ``anchor``. A subject taller or shorter than the body model is followed by a slowly
-adapted size factor (silhouette height against the chosen node's), which scales the warp
-and the reported joints about the ground point.
+from ``anchor``. A subject taller or shorter than the body model gets a size factor, measured
+over the first frames (silhouette height against the chosen node's) and then fixed, which
+scales the warp and the reported joints about the ground point.
 """
 
 from __future__ import annotations
@@ -69,6 +69,8 @@ _OWN, _MOVED = _part_bits_to_joints()
 
 #: Largest say, metres, of the pose's lowest point before/behind its root in the depth estimate.
 CONTACT_DEPTH_M = 0.12
+#: Usable frames over which the subject's size factor is measured before it is frozen.
+SCALE_FRAMES = 15
 #: Weight of a new depth measurement against the running estimate (subjects move smoothly).
 DEPTH_SMOOTHING = 0.4
 
@@ -97,25 +99,30 @@ class TrackerConfig:
         Offsets searched per node at each level, pixels of the level (top around 0, lower
         levels around twice the parent's best).
     adapt_scale : bool
-        Follow the subject's size relative to the body model from silhouette heights and
-        scale the warp and the reported joints by it (a model of another size still fits).
+        Measure the subject's size relative to the body model from silhouette heights over
+        the first frames and scale the warp and the reported joints by it (a model of
+        another size still fits).
     refine_top : int
         Top-level nodes (best at zero offset) that get the top level's offset search.
     min_area : float
         Fewest foreground pixels, as a fraction of the 320x240 image, to count as a person.
     frontal_bias : float
         Concentration of the uniform prior towards facing the camera (0 = uniform).
+    initial_bias : float
+        The same for the first frame of a track (people start facing the camera; the
+        silhouette alone cannot tell front from back).
     """
 
     distance: str = "nwxor"
     dynamics: str = "occlusion"
     filter: FilterConfig = field(default_factory=FilterConfig)
-    sigma_rel: float = 0.12
+    sigma_rel: float = 0.2
     offset_radius: tuple[int, int, int] = (2, 1, 1)
     min_area: float = 0.004
     adapt_scale: bool = True
     refine_top: int = 96
     frontal_bias: float = 3.0
+    initial_bias: float = 8.0
 
     def __post_init__(self) -> None:
         if self.distance not in ("nwxor", "wxor", "xor"):
@@ -142,7 +149,7 @@ def _forward_yaw(joints: np.ndarray) -> np.ndarray:
 class _TreeView:
     """The tree as the filter sees it: per-level node features, children and spread."""
 
-    def __init__(self, tree: PoseTree, frontal_bias: float) -> None:
+    def __init__(self, tree: PoseTree, frontal_bias: float, initial_bias: float) -> None:
         self.child_offsets = tuple(lv.child_offsets for lv in tree.levels)
         rel = tree.joints - np.array([tree.anchor[0], 0.0, tree.anchor[2]], np.float32)
         self.features = tuple(rel[lv.rep].reshape(len(lv), -1) for lv in tree.levels)
@@ -157,9 +164,9 @@ class _TreeView:
             d = (child_f - self.features[lv][parent]).reshape(-1, 15, 3)
             spread.append(float(np.sqrt((d ** 2).sum(-1).mean())))
         self.spread = tuple(spread)
-        yaw = _forward_yaw(tree.joints[tree.levels[0].rep]) - tree.facing_yaw
-        w = np.exp(frontal_bias * (np.cos(yaw) - 1.0))
-        self.top_prior = w / w.sum()
+        yaw = [_forward_yaw(tree.joints[lv.rep]) - tree.facing_yaw for lv in tree.levels]
+        self.bias = tuple(np.exp(frontal_bias * (np.cos(y) - 1.0)) for y in yaw)
+        self.init_bias = tuple(np.exp(initial_bias * (np.cos(y) - 1.0)) for y in yaw)
 
 
 @dataclass
@@ -171,7 +178,8 @@ class FrameResult:
     joints_3d: np.ndarray | None = None  # (15, 3) world metres
     joints_2d: np.ndarray | None = None  # (15, 2) input pixels
     root: np.ndarray | None = None  # (3,) world metres
-    pose: np.ndarray | None = None  # (78,) pose vector in the world
+    pose: np.ndarray | None = None  # (78,) pose vector in the world (model skeleton times scale)
+    scale: float = 1.0  # subject size over the body model's
     occluded: list[str] = field(default_factory=list)
     node: int = -1
     distance: float = float("nan")
@@ -196,7 +204,7 @@ class Tracker:
         self.camera = camera
         self.cam = camera.scaled(*TRACK_RESOLUTION)
         self.config = config
-        self.view = _TreeView(tree, config.frontal_bias)
+        self.view = _TreeView(tree, config.frontal_bias, config.initial_bias)
         self.filter = TreeFilter(self.view, config.filter)
         self.dist_config = DistanceConfig(kind=config.distance)
         r = config.offset_radius
@@ -378,7 +386,13 @@ class Tracker:
         return res
 
     def _adapt_scale(self, canon: np.ndarray, node: int) -> None:
-        """Follow the subject's size relative to the model from silhouette heights."""
+        """Measure the subject's size relative to the model from silhouette heights.
+
+        Adapted over the first ``SCALE_FRAMES`` usable frames of a session, then frozen: a
+        person does not change size, and a fixed factor keeps the BVH skeleton exact.
+        """
+        if self._scale_updates >= SCALE_FRAMES:
+            return
         rows = np.flatnonzero(canon.any(axis=1))
         if rows.size < 10 or rows[0] == 0 or rows[-1] == canon.shape[0] - 1:
             return
@@ -386,8 +400,7 @@ class Tracker:
         r = (rows[-1] + 1 - rows[0]) / max(bottom - top, 1)
         if not 0.75 < r < 1.33:
             return
-        rate = 0.3 if self._scale_updates < 10 else 0.05
-        self._log_scale = float(np.clip(self._log_scale + rate * math.log(r), -0.5, 0.4))
+        self._log_scale = float(np.clip(self._log_scale + 0.3 * math.log(r), -0.5, 0.4))
         self._scale_updates += 1
 
     def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
@@ -412,11 +425,12 @@ class Tracker:
         joints = scale * (rel @ rot.T) + root_ground + lift
         pose = tree.poses[pose_i].astype(np.float64).copy()
         pose = set_heading(pose[None], heading(pose[None]) + dyaw)[0]
-        pose[:3] = (pose[:3] - anchor) @ rot.T + root_ground + lift
+        pose[:3] = scale * ((pose[:3] - anchor) @ rot.T) + root_ground + lift
         res.joints_3d = joints
         res.joints_2d = self.camera.project(joints)
         res.root = pose[:3].copy()
         res.pose = pose
+        res.scale = scale
         bits = int(tree.occluded[pose_i])
         self._occluded_bits = bits
         hidden, _ = occluded_mask(bits)

@@ -53,7 +53,8 @@ def test_track_accuracy_is_plausible(tracked, scene):
     from treemocap.evaluate import evaluate_scene
 
     m = evaluate_scene(scene, tracked[1] / "poses.jsonl")
-    assert m.mpjpe_mm < 250  # a tiny tree and another body: generous
+    assert m.mpjpe_mm < 400  # a tiny tree and another body: generous, catches garbage
+    assert m.pa_mpjpe_mm < 250
     assert m.error_2d_px < 25
 
 

@@ -11,7 +11,8 @@ class ToyTree:
     child_offsets: tuple
     features: tuple
     spread: tuple
-    top_prior: np.ndarray
+    bias: tuple
+    init_bias: tuple
 
 
 def toy() -> ToyTree:
@@ -21,7 +22,7 @@ def toy() -> ToyTree:
     f_mid = f_bot[[0, 2, 3, 5]]
     f_top = f_bot[[0, 3]]
     return ToyTree((np.array([0, 2, 4]), np.array([0, 2, 3, 5, 6]), np.arange(7)),
-                   (f_top, f_mid, f_bot), (0.0, 0.0, 0.0), np.array([0.5, 0.5]))
+                   (f_top, f_mid, f_bot), (0.0, 0.0, 0.0), (np.ones(2), np.ones(4), np.ones(6)), (np.ones(2), np.ones(4), np.ones(6)))
 
 
 def test_first_update_is_prior_times_likelihood():
@@ -38,6 +39,18 @@ def test_first_update_is_prior_times_likelihood():
     assert np.allclose(np.exp(diag.log_post[2]).sum(), 1.0)
     assert np.allclose(np.exp(diag.log_post[1]), [0.25, 0.25, 0.25, 0.25])
     assert set(f.nodes) == set(range(6))
+
+
+def test_uniform_component_follows_node_weights():
+    tree = toy()
+    tree.init_bias = (np.array([1.0, 3.0]), np.ones(4), np.array([1.0, 3.0, 1.0, 1.0, 1.0, 1.0]))
+    f = TreeFilter(tree, FilterConfig(expand=(2, 4), keep=6, log_ratio=50))
+    diag = f.update(lambda level, nodes: np.zeros(nodes.size), np.full(15, 0.1))
+    assert np.allclose(np.exp(diag.log_post[0]), [0.25, 0.75])
+    post = dict(zip(diag.nodes[2], np.exp(diag.log_post[2])))
+    # mid node 0 (prior 0.125) splits 1:3 between bottom nodes 0 and 1
+    assert post[1] == pytest.approx(3 * post[0])
+    assert sum(post.values()) == pytest.approx(1.0)
 
 
 def test_pruning_skips_subtrees_of_unlikely_nodes():

@@ -72,15 +72,19 @@ FPS = 30.0
 SCENE_STAMP_VERSION = 1
 SCENE_STAMP = "bench_scene.json"
 
-#: Figure 4: runs, frames per run, render size.
+#: Figure 4: runs, frames per run, frame rate (the paper's input rate; 40 frames = 2.7 s, at
+#: least two swings at every speed) and render size. Chosen so the cached bench fits in
+#: 20 minutes on 2 cores.
 FIG4_RUNS = 24
-FIG4_FRAMES = 60
+FIG4_FRAMES = 40
+FIG4_FPS = 15.0
 FIG4_SIZE = (320, 240)
 FIG4_BODIES = ("M02", "W11", "M06", "W06")
 FIG4_SPEEDS = (0.8, 1.0, 1.25)
 FIG4_YAWS_DEG = (-20.0, 20.0)
-#: Largest start frame of a run (start poses vary from neutral to mid-swing).
-FIG4_MAX_START = 30
+#: Largest start frame of a run (start poses vary from neutral to mid-swing; a start is
+#: moved earlier where the motion is too short for it).
+FIG4_MAX_START = 12
 #: (label, distance, dynamics) tracked on every run.
 FIG4_CONFIGS: tuple[tuple[str, str, str], ...] = (
     ("XOR+DM1", "xor", "plain"), ("XOR+DM2", "xor", "occlusion"),
@@ -186,8 +190,8 @@ SCENES: tuple[BenchScene, ...] = (
                about="the game's gestures one after another, 10 frames hidden at 10 s"),
     BenchScene("wave", clip="113_27", body="W08", seed=9, about="waving"),
     BenchScene("dance_turn", clip="05_03", body="M06", seed=10, about="dance with a turn step and folding arms"),
-    BenchScene("dribble", clip="06_02", body="M01", hide=(90, 100), seed=11,
-               about="basketball dribble, 10 frames hidden at 3 s"),
+    BenchScene("dribble", clip="06_02", body="M01", hide=(40, 50), seed=11,
+               about="basketball dribble, 10 frames hidden at 1.3 s (the player leaves the image after 3 s)"),
 )
 
 #: Two short scenes for ``quick`` (scripted, so any mocap folder will do).
@@ -381,8 +385,21 @@ def machine_info() -> dict:
             "cores": os.cpu_count(), "date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M")}
 
 
-def _peak_mb(who: int) -> float:
-    return resource.getrusage(who).ru_maxrss / 1024.0  # kB on Linux
+def _peak_mb() -> float:
+    """This process's largest resident set, MB (``ru_maxrss``, kB on Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _own_peak_mb() -> float:
+    """Largest resident set of this process's own memory (VmHWM: unlike ``ru_maxrss`` it
+    does not count the parent's memory before a spawned worker's exec), MB."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return _peak_mb()
 
 
 # --- scenes -------------------------------------------------------------------------------
@@ -415,9 +432,10 @@ def prepare_scene(spec: BenchScene | Fig4Run, folder: str | Path, *, mocap_dir: 
     stamp_path.unlink(missing_ok=True)
     if isinstance(spec, Fig4Run):
         body = get_body(spec.body)
-        poses = motions.scripted("arm_swing", body.skeleton, fps=FPS, speed=spec.speed, seed=spec.seed)
-        cfg = SynthConfig(width=FIG4_SIZE[0], height=FIG4_SIZE[1], fps=FPS, body=spec.body,
-                          camera=BASE_CAMERA.scaled(*FIG4_SIZE), frames=(spec.start, spec.start + spec.frames),
+        poses = motions.scripted("arm_swing", body.skeleton, fps=FIG4_FPS, speed=spec.speed, seed=spec.seed)
+        start = max(0, min(spec.start, len(poses) - spec.frames))
+        cfg = SynthConfig(width=FIG4_SIZE[0], height=FIG4_SIZE[1], fps=FIG4_FPS, body=spec.body,
+                          camera=BASE_CAMERA.scaled(*FIG4_SIZE), frames=(start, start + spec.frames),
                           seed=spec.seed, yaw_deg=spec.yaw)
         scene = synthesize(folder, poses=poses, config=cfg, progress=progress)
     else:
@@ -510,7 +528,8 @@ def _write_stills(result: SceneResult, scene, kept: list, out_dir: Path) -> None
 
 # --- Figure 4 -----------------------------------------------------------------------------
 
-def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker_kwargs: dict) -> list[dict]:
+def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker_kwargs: dict
+                  ) -> tuple[list[dict], float]:
     """Track rendered Figure 4 scenes with every configuration (runs in a worker process)."""
     from .synth import load_scene
 
@@ -533,7 +552,7 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
             out.append({"scene": d, "config": label, "class": classify_arm_run(arm, has_truth=has_truth),
                         "arm_error_mm": float(np.nanmean(arm[has_truth]) * 1e3) if np.isfinite(arm[has_truth]).any()
                         else float("nan")})
-    return out
+    return out, _own_peak_mb()
 
 
 def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str | Path, *,
@@ -553,7 +572,8 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
     Returns
     -------
     dict
-        ``{"counts": {label: {class: n}}, "runs": [...], "frames": F, "configs": [...]}``.
+        ``{"counts": {label: {class: n}}, "runs": [...], "frames": F, "fps": fps, "configs": [...],
+        "worker_peak_mb": MB}`` (the peak is 0 when tracked in this process).
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -567,12 +587,13 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
     chunk = max(1, math.ceil(len(dirs) / (4 * workers)))
     chunks = [dirs[i:i + chunk] for i in range(0, len(dirs), chunk)]
     rows: list[dict] = []
+    peak = 0.0
     done = 0
     if progress:
         progress("figure 4 tracking", 0, len(dirs))
     if workers == 1:
         results = (_figure4_task(str(tree_path), c, FIG4_CONFIGS, {}) for c in chunks)
-        for part in results:
+        for part, _ in results:
             rows += part
             done += len(part) // len(FIG4_CONFIGS)
             if progress:
@@ -582,7 +603,8 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             futures = [pool.submit(_figure4_task, str(tree_path), c, FIG4_CONFIGS, {}) for c in chunks]
             for fut in futures:
-                part = fut.result()
+                part, mb = fut.result()
+                peak = max(peak, mb)
                 rows += part
                 done += len(part) // len(FIG4_CONFIGS)
                 if progress:
@@ -598,8 +620,8 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
                 entry[r["config"] + " arm mm"] = round(r["arm_error_mm"], 1)
         table.append(entry)
     counts = {label: {c: sum(e[label] == c for e in table) for c in FIG4_CLASSES} for label, _, _ in FIG4_CONFIGS}
-    return {"counts": counts, "runs": table, "frames": runs[0].frames if runs else 0,
-            "configs": [label for label, _, _ in FIG4_CONFIGS]}
+    return {"counts": counts, "runs": table, "frames": runs[0].frames if runs else 0, "fps": FIG4_FPS,
+            "configs": [label for label, _, _ in FIG4_CONFIGS], "worker_peak_mb": peak}
 
 
 # --- the whole bench ----------------------------------------------------------------------
@@ -679,14 +701,15 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
         results.append(res)
         log.info("%s: %s", spec.name, ev.metrics_line(res.metrics))
     wall["track"] = time.perf_counter() - t0
-    peak = {"bench": _peak_mb(resource.RUSAGE_SELF)}
+    peak = {"bench": _peak_mb()}
 
     fig4: dict = {}
     t0 = time.perf_counter()
     if with_fig4:
         runs = figure4_runs(QUICK_FIG4_RUNS, frames=QUICK_FIG4_FRAMES) if quick else figure4_runs()
         fig4 = run_figure4(runs, trees[TRACKED_BODY][0], work / "figure4", workers=workers, progress=progress)
-        peak["figure4 workers"] = _peak_mb(resource.RUSAGE_CHILDREN)
+        if fig4["worker_peak_mb"]:
+            peak["figure 4 worker"] = fig4["worker_peak_mb"]
     wall["figure4"] = time.perf_counter() - t0
 
     overall = None
@@ -780,7 +803,9 @@ def _targets(result: BenchResult) -> list[str]:
     for r in result.scenes:
         if r.metrics.recovery_frames is not None:
             ok = r.metrics.recovery_frames <= 5
-            out.append(f"recovery after the forced loss in `{r.scene.name}`: {_f(r.metrics.recovery_frames)} frames "
+            rec = r.metrics.recovery_frames
+            out.append(f"recovery after the forced loss in `{r.scene.name}`: "
+                       f"{'never' if rec == float('inf') else f'{rec:.0f} frames'} "
                        f"(target: under {ev.RECOVERED_M * 1e3:.0f} mm within 5 frames: {'met' if ok else 'not met'})")
         if r.scene.motion == "turn_around":
             out.append(f"front/back right on `{r.scene.name}`: {_f(100 * r.metrics.front_back_ok)}% of frames")
@@ -805,7 +830,7 @@ def headline_markdown(result: BenchResult, *, plot: str | None = None) -> str:
     if result.figure4:
         header, rows = _fig4_rows(result)
         parts += ["", f"Figure 4: {len(result.figure4['runs'])} arm-swing runs of {result.figure4['frames']} frames "
-                  "per distance and dynamic model (DM1 = plain, DM2 = occlusion).", "", _md_table(header, rows)]
+                  f"at {result.figure4['fps']:g} fps (320x240) per distance and dynamic model (DM1 = plain, DM2 = occlusion).", "", _md_table(header, rows)]
     targets = _targets(result)
     if targets:
         parts += [""] + [f"- {t}" for t in targets]

@@ -67,7 +67,8 @@ def _part_bits_to_joints() -> tuple[np.ndarray, np.ndarray]:
 
 _OWN, _MOVED = _part_bits_to_joints()
 
-#: Largest say, metres, of the pose's lowest point before/behind its root in the depth estimate.
+#: Largest say, metres, of the pose's lowest point before/behind its root (beyond the tree's
+#: typical offset) in the depth estimate.
 CONTACT_DEPTH_M = 0.12
 #: Usable frames over which the subject's size factor is measured before it is frozen.
 SCALE_FRAMES = 15
@@ -220,6 +221,11 @@ class Tracker:
         self._log_scale = 0.0  # log of subject size / model size
         self._scale_updates = 0
         self._node_rows = runs_bbox(tree.levels[2].runs)[:, [0, 2]]
+        view = self.cam.R[2].copy()
+        view[1] = 0.0
+        self._view = view / max(np.linalg.norm(view), 1e-9)  # horizontal viewing direction
+        # where the lowest pixel's ground point typically lies along it, from the root
+        self._typical_along = float(np.median((tree.contact - tree.poses[:, :3]) @ self._view))
 
     # -- alignment ------------------------------------------------------------------
     def ground_position(self, mask: np.ndarray, contact_offset: np.ndarray | None = None, *,
@@ -235,11 +241,10 @@ class Tracker:
         offset = self._contact_offset if contact_offset is None else contact_offset
         # how far the lowest point lies before or behind the root is what silhouettes tell
         # worst (a stride seen from the front); bound its say in the depth
-        view = self.cam.R[2].copy()
-        view[1] = 0.0
-        view /= max(np.linalg.norm(view), 1e-9)
+        view = self._view
         along = float(offset @ view)
-        offset = offset + (np.clip(along, -CONTACT_DEPTH_M, CONTACT_DEPTH_M) - along) * view
+        lo, hi = self._typical_along - CONTACT_DEPTH_M, self._typical_along + CONTACT_DEPTH_M
+        offset = offset + (np.clip(along, lo, hi) - along) * view
         cols = np.flatnonzero(mask.any(axis=0))
         if cols.size == 0:
             return None

@@ -287,7 +287,8 @@ def demo(
     err.print(f"[bold]1/3[/] synthesizing {what} with body W06 into {scene_dir}")
     with _Bars() as bars:
         scene = synthesize(scene_dir, **what, mocap_directory=mocap,
-                           config=SynthConfig(body="W06", frames=(0, frames) if frames else None, seed=1),
+                           config=SynthConfig(body="W06", frames=(0, frames) if frames else None, seed=1,
+                                              offset=(0.0, -1.2)),
                            progress=lambda d, n: bars("synthesize", d, n))
     err.print("[bold]2/3[/] tracking with body model M04 (the tree is built on first use)")
     job = TrackJob(input=str(scene.video), background=str(scene.background), out=out / "poses.jsonl",

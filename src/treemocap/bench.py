@@ -670,6 +670,8 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
     t_start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    for old in out.glob("still_*.jpg"):  # of scenes this run may not have
+        old.unlink()
     work = Path(work_dir) if work_dir is not None else cache_dir() / "bench"
     scenes, with_fig4 = _select(only, QUICK_SCENES if quick else SCENES)
     wall: dict[str, float] = {}

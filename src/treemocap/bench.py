@@ -807,7 +807,7 @@ def _targets(result: BenchResult) -> list[str]:
             ok = r.metrics.recovery_frames <= 5
             rec = r.metrics.recovery_frames
             out.append(f"recovery after the forced loss in `{r.scene.name}`: "
-                       f"{'never' if rec == float('inf') else f'{rec:.0f} frames'} "
+                       f"{'never' if rec == float('inf') else f'{rec:.0f} frame' + ('' if rec == 1 else 's')} "
                        f"(target: under {ev.RECOVERED_M * 1e3:.0f} mm within 5 frames: {'met' if ok else 'not met'})")
         if r.scene.motion == "turn_around":
             out.append(f"front/back right on `{r.scene.name}`: {_f(100 * r.metrics.front_back_ok)}% of frames")

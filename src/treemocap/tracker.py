@@ -72,8 +72,12 @@ _OWN, _MOVED = _part_bits_to_joints()
 CONTACT_DEPTH_M = 0.12
 #: Usable frames over which the subject's size factor is measured before it is frozen.
 SCALE_FRAMES = 15
-#: Weight of a new depth measurement against the running estimate (subjects move smoothly).
+#: Weight of a new depth measurement against the running estimate (subjects move smoothly),
+#: nearer and further than it.
 DEPTH_SMOOTHING = 0.4
+DEPTH_SMOOTHING_AWAY = 0.15
+#: Fastest a subject's ground point may move in depth, metres per second.
+MAX_SPEED_M_S = 2.5
 
 
 def occluded_mask(bits: int) -> tuple[np.ndarray, np.ndarray]:
@@ -216,6 +220,8 @@ class Tracker:
         self._contact_offset = np.zeros(3)  # lowest point of the last pose relative to its root column
         self._depth: float | None = None  # camera depth of the subject's ground point, m
         self._prev_depth: float | None = None
+        self._last_time: float | None = None
+        self._dt = 1 / 30
         self._occluded_bits = 0
         self._frames_lost = 0
         self._log_scale = 0.0  # log of subject size / model size
@@ -257,7 +263,13 @@ class Tracker:
         if depth is None or not 0.3 < depth < 50:
             depth = self._depth
         elif self._depth is not None and smooth:
-            depth = self._depth + DEPTH_SMOOTHING * (depth - self._depth)
+            # A foot lost by the background model moves the lowest pixel up, which reads
+            # as further away: such readings are trusted less, and no reading moves the
+            # subject faster than a person walks.
+            step = depth - self._depth
+            rate = DEPTH_SMOOTHING if step < 0 else DEPTH_SMOOTHING_AWAY
+            limit = MAX_SPEED_M_S * self._dt
+            depth = self._depth + float(np.clip(rate * step, -limit, limit))
         if depth is None:
             return None
         u_med = float(np.median(np.nonzero(mask)[1]))
@@ -332,6 +344,8 @@ class Tracker:
         time_s : float
         """
         res = FrameResult(frame, time_s, mask=mask)
+        self._dt = float(np.clip(time_s - self._last_time, 1 / 120, 1.0)) if self._last_time is not None else 1 / 30
+        self._last_time = time_s
         self._prev_depth = self._depth
         area = mask.mean()
         gp = self.ground_position(mask) if area >= self.config.min_area else None

@@ -234,8 +234,7 @@ class Tracker:
         self._typical_along = float(np.median((tree.contact - tree.poses[:, :3]) @ self._view))
 
     # -- alignment ------------------------------------------------------------------
-    def ground_position(self, mask: np.ndarray, contact_offset: np.ndarray | None = None, *,
-                        smooth: bool = True) -> tuple[np.ndarray, float] | None:
+    def ground_position(self, mask: np.ndarray) -> tuple[np.ndarray, float] | None:
         """The subject's ground point ``G`` and the warp scale ``k`` (z / z0), or None.
 
         Depth comes from the lowest pixel (the body's lowest point on the ground) minus the
@@ -244,7 +243,7 @@ class Tracker:
         the silhouette's median column, which does not depend on the pose estimate, so a
         wrong estimate cannot drag the alignment away.
         """
-        offset = self._contact_offset if contact_offset is None else contact_offset
+        offset = self._contact_offset
         # how far the lowest point lies before or behind the root is what silhouettes tell
         # worst (a stride seen from the front); bound its say in the depth
         view = self._view
@@ -262,7 +261,7 @@ class Tracker:
                 depth = float(self.cam.world_to_camera(g - offset)[2])
         if depth is None or not 0.3 < depth < 50:
             depth = self._depth
-        elif self._depth is not None and smooth:
+        elif self._depth is not None:
             # A foot lost by the background model moves the lowest pixel up, which reads
             # as further away: such readings are trusted less, and no reading moves the
             # subject faster than a person walks.

@@ -459,6 +459,15 @@ def pose_database_path(*, seed: int = 0, include_held_out: bool = False) -> Path
     return cache.cache_dir() / f"posedb-s{seed}{'-all' if include_held_out else ''}.npz"
 
 
+def database_key(mocap_dir: str | Path | None = None, *, seed: int = 0,
+                 include_held_out: bool = False) -> str:
+    """Cache key of the pose database built from a mocap folder with these options: the clip
+    files (names, sizes, times), ``CODE_VERSION`` and the options; cheap (no clip is read)."""
+    folder = cache.mocap_dir(mocap_dir)
+    return cache.fingerprint(cache.files_fingerprint(list_clips(folder)), CODE_VERSION, seed,
+                             include_held_out)
+
+
 def load_pose_database(mocap_dir: str | Path | None = None, *, rebuild: bool = False,
                        progress: Progress | None = None, seed: int = 0,
                        include_held_out: bool = False) -> PoseDatabase:
@@ -468,8 +477,7 @@ def load_pose_database(mocap_dir: str | Path | None = None, *, rebuild: bool = F
     the clip files (names, sizes, times), ``CODE_VERSION`` and the options.
     """
     folder = cache.mocap_dir(mocap_dir)
-    key = cache.fingerprint(cache.files_fingerprint(list_clips(folder)), CODE_VERSION, seed,
-                            include_held_out)
+    key = database_key(folder, seed=seed, include_held_out=include_held_out)
     path = pose_database_path(seed=seed, include_held_out=include_held_out)
     if not rebuild:
         try:

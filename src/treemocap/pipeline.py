@@ -15,7 +15,7 @@ from .background import BackgroundModel
 from .body import BodyModel, get_body, select_body
 from .camera import Camera, default_camera
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
-from .tracker import Tracker, TrackerConfig, estimate_height
+from .tracker import FrameResult, Tracker, TrackerConfig, estimate_height
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree
 from .video import VideoWriter, iter_frames, open_source, read_background, to_bgr
 
@@ -188,8 +188,6 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     ms: dict[str, list[float]] = {"capture": [], "silhouette": [], "pose": [], "total": []}
     n_frames = n_tracked = 0
     try:
-        from .tracker import FrameResult
-
         for i in range(n_skip):
             r = FrameResult(i, i / fps)
             out.write(r)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from dataclasses import dataclass, field
 
 import cv2
@@ -29,7 +28,7 @@ from .body import PARTS
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma
 from .silhouette import DistanceConfig, distances, frame_weights, runs_bbox
-from .skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
+from .skeleton import CONTRACT_NAMES
 from .tree import TRACK_RESOLUTION, PoseTree, foot_pixels
 
 log = logging.getLogger(__name__)

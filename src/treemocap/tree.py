@@ -33,7 +33,6 @@ observed silhouette into this placement.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import math
 import time
@@ -623,17 +622,16 @@ def get_tree(body, camera: Camera, *, mocap_dir: str | Path | None = None,
     path : Path
         The cache file.
     """
-    from .mocap import load_pose_database
+    from .mocap import database_key, load_pose_database
 
-    db = load_pose_database(mocap_dir, progress=progress)
-    db_key = hashlib.sha256(np.ascontiguousarray(db.angles).tobytes()).hexdigest()[:16]
-    key = tree_key(body.id, camera, config, db_key)
+    key = tree_key(body.id, camera, config, database_key(mocap_dir))
     path = (Path(out_dir) / f"tree-{body.id}-{key}.npz") if out_dir else tree_path(body.id, key)
     if not rebuild and path.exists():
         try:
             return load_tree(path, key=key), path
         except cache.CacheError as e:
             log.warning("rebuilding tree: %s", e)
+    db = load_pose_database(mocap_dir, progress=progress)
     tree = build_tree(body, camera, mocap_dir=mocap_dir, config=config, database=db, progress=progress)
     if progress:
         progress("write", 0, 1)

@@ -61,8 +61,6 @@ def test_track_accuracy_is_plausible(tracked, scene):
 def test_bvh_reads_back_with_an_independent_parser(tracked):
     import bvhio
 
-    from treemocap.body import get_body
-    from treemocap.skeleton import NAMES, joint_positions
 
     out = tracked[1]
     lines = [json.loads(l) for l in (out / "poses.jsonl").read_text().splitlines()]

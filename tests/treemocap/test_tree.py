@@ -23,7 +23,6 @@ def test_diameter_bound_holds_at_every_level(small_tree):
         if lv < 2:
             below = small_tree.levels[lv + 1]
             members = [below.rep[level.children(i)] for i in range(len(level))]
-            runs_of = small_tree.levels[lv + 1].runs  # child silhouettes are at the finer level
         else:
             members = [small_tree.leaf_poses[level.child_offsets[i]:level.child_offsets[i + 1]]
                        for i in range(len(level))]

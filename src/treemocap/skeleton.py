@@ -101,6 +101,22 @@ CONTRACT_JOINTS: dict[str, str | tuple[str, str]] = {
 CONTRACT_NAMES: tuple[str, ...] = tuple(CONTRACT_JOINTS)
 
 
+def _other_side(name: str) -> str:
+    for a, b in (("Left", "Right"), ("LHip", "RHip"), ("left_", "right_")):
+        if a in name:
+            return name.replace(a, b)
+        if b in name:
+            return name.replace(b, a)
+    return name
+
+
+#: Each point's counterpart on the other side of the body (itself on the mid-line).
+MIRROR_POINTS: np.ndarray = np.array([INDEX[_other_side(n)] for n in NAMES], dtype=np.int64)
+#: The same for the contract joints.
+MIRROR_CONTRACT: np.ndarray = np.array([CONTRACT_NAMES.index(_other_side(n)) for n in CONTRACT_NAMES],
+                                       dtype=np.int64)
+
+
 def angle_slice(joint: str) -> slice:
     """Slice of the pose vector holding the (z, y, x) angles of a rotating joint."""
     j = INDEX[joint]
@@ -283,6 +299,31 @@ def contract_joints(positions: np.ndarray) -> np.ndarray:
         else:
             out.append(positions[..., INDEX[src], :])
     return np.stack(out, axis=-2)
+
+
+def mirror_poses(poses: np.ndarray) -> np.ndarray:
+    """Poses reflected through the world plane x = 0: left and right exchange roles.
+
+    Exact for a skeleton whose left and right offsets mirror each other in x (every body
+    model's): the reflection ``M = diag(-1, 1, 1)`` turns each local rotation ``R`` into
+    ``M R M``, which negates the Z and Y Euler angles and keeps X; the limbs swap sides.
+
+    Parameters
+    ----------
+    poses : (N, 78) float ndarray
+
+    Returns
+    -------
+    (N, 78) float64 ndarray
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != POSE_DIM:
+        raise ValueError(f"poses must have shape (N, {POSE_DIM}), got {p.shape}")
+    out = p.copy()
+    out[:, 0] = -p[:, 0]
+    ang = p[:, 3:].reshape(len(p), N_ROT, 3)[:, MIRROR_POINTS[:N_ROT]] * np.array([-1.0, -1.0, 1.0])
+    out[:, 3:] = ang.reshape(len(p), -1)
+    return out
 
 
 def wrap_angles(a: np.ndarray) -> np.ndarray:

@@ -11,8 +11,8 @@ scaled by ``z0 / z`` about their ground point. The remaining misalignment is sea
 image offsets per node, coarse to fine. The reported root is ``G`` plus the found offset,
 and the pose is turned by the difference between the viewing directions from ``G`` and
 from ``anchor``. A subject taller or shorter than the body model gets a size factor, measured
-over the first frames (silhouette height against the chosen node's) and then fixed, which
-scales the warp and the reported joints about the ground point.
+over the first frames (the standing height the silhouette shows against the model's own)
+and then fixed, which scales the warp and the reported joints about the ground point.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from .body import PARTS
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma
 from .silhouette import DistanceConfig, distances, frame_weights, runs_bbox
-from .skeleton import CONTRACT_NAMES
-from .tree import TRACK_RESOLUTION, PoseTree, foot_pixels
+from .skeleton import CONTRACT_NAMES, MIRROR_CONTRACT, mirror_poses, wrap_angles
+from .tree import TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +77,20 @@ DEPTH_SMOOTHING = 0.4
 DEPTH_SMOOTHING_AWAY = 0.15
 #: Fastest a subject's ground point may move in depth, metres per second.
 MAX_SPEED_M_S = 2.5
+#: Depth from the top row: the top pixel's ray must climb at least this slope and the
+#: top point lie this far above or below the camera to tell distance.
+TOP_MIN_SLOPE = 0.03
+#: Only a pose whose wrists are this far below the head centre has the head on top.
+HANDS_BELOW_HEAD_M = 0.1
+TOP_MIN_RISE_M = 0.15
+#: Depth readings from the feet and from the top agree within this many metres; where they
+#: do, the feet's counts for this much.
+DEPTH_AGREEMENT_M = 0.25
+FEET_WEIGHT = 0.5
+#: How much nearer the predicted front a body's twin must face to be reported instead,
+#: radians; and the fastest turn the prediction follows, radians per second.
+FACING_MARGIN = math.radians(10.0)
+MAX_TURN_RAD_S = math.radians(360.0)
 
 
 def occluded_mask(bits: int) -> tuple[np.ndarray, np.ndarray]:
@@ -104,8 +118,8 @@ class TrackerConfig:
         levels around twice the parent's best).
     adapt_scale : bool
         Measure the subject's size relative to the body model from silhouette heights over
-        the first frames and scale the warp and the reported joints by it (a model of
-        another size still fits).
+        the first frames (:class:`HeightGauge`) and scale the warp and the reported joints
+        by it (a model of another size still fits).
     refine_top : int
         Top-level nodes (best at zero offset) that get the top level's offset search.
     min_area : float
@@ -222,10 +236,23 @@ class Tracker:
         self._last_time: float | None = None
         self._dt = 1 / 30
         self._occluded_bits = 0
+        box = runs_bbox(tree.levels[2].runs)
+        self._node_tops = np.stack([box[:, 0], 0.5 * (box[:, 1] + box[:, 3])], axis=1)  # (N, 2) row, column
+        self._top_height: float | None = None  # top of the last pose above the ground, m
+        # poses whose top is the head (hands below it), which moves slowly enough to range on
+        hj = tree.joints[:, :, 1]
+        head, wrists = CONTRACT_NAMES.index("head"), [CONTRACT_NAMES.index(n) for n in ("left_wrist", "right_wrist")]
+        self._head_on_top = hj[:, wrists].max(axis=1) < hj[:, head] - HANDS_BELOW_HEAD_M
+        self._facing: float | None = None  # yaw of the reported body front, radians
+        self._turn = 0.0  # its rate, radians per second
         self._frames_lost = 0
         self._log_scale = 0.0  # log of subject size / model size
-        self._scale_updates = 0
-        self._node_rows = runs_bbox(tree.levels[2].runs)[:, [0, 2]]
+        self._heights: list[float] = []
+        if config.adapt_scale:
+            from .body import get_body
+
+            self._gauge = HeightGauge(camera)
+            self._model_height = self._gauge(standing_silhouette(get_body(tree.body_id), self.cam))
         view = self.cam.R[2].copy()
         view[1] = 0.0
         self._view = view / max(np.linalg.norm(view), 1e-9)  # horizontal viewing direction
@@ -237,8 +264,10 @@ class Tracker:
         """The subject's ground point ``G`` and the warp scale ``k`` (z / z0), or None.
 
         Depth comes from the lowest pixel (the body's lowest point on the ground) minus the
-        lowest point's offset from the root in the current pose estimate; when the feet are
-        cut off by the image's bottom edge the last depth is kept. The lateral position is
+        lowest point's offset from the root in the current pose estimate, and from the top
+        pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
+        :func:`fuse_depths`; when neither end of the body is seen the last depth is kept.
+        The lateral position is
         the silhouette's median column, which does not depend on the pose estimate, so a
         wrong estimate cannot drag the alignment away.
         """
@@ -249,15 +278,17 @@ class Tracker:
         along = float(offset @ view)
         lo, hi = self._typical_along - CONTACT_DEPTH_M, self._typical_along + CONTACT_DEPTH_M
         offset = offset + (np.clip(along, lo, hi) - along) * view
-        cols = np.flatnonzero(mask.any(axis=0))
-        if cols.size == 0:
+        rows = np.flatnonzero(mask.any(axis=1))
+        if rows.size == 0:
             return None
         foot = foot_pixels(mask[None])[0]
-        depth = None
+        from_feet = None
         if np.all(np.isfinite(foot)) and foot[1] < mask.shape[0] - 1.5:
             g = self.cam.ground_point(foot)
             if np.all(np.isfinite(g)):
-                depth = float(self.cam.world_to_camera(g - offset)[2])
+                from_feet = float(self.cam.world_to_camera(g - offset)[2])
+        from_top = self._top_depth(mask, rows[0]) if rows[0] > 1 else None
+        depth = fuse_depths(from_feet, from_top)
         if depth is None or not 0.3 < depth < 50:
             depth = self._depth
         elif self._depth is not None:
@@ -281,6 +312,43 @@ class Tracker:
         G[1] = 0.0
         self._depth = float(self.cam.world_to_camera(G)[2])
         return G, self._depth / self._z0
+
+    def _top_depth(self, mask: np.ndarray, top: int) -> float | None:
+        """Camera depth of the subject's ground point from the silhouette's top row, or None.
+
+        The top pixel's ray reaches the height of the last pose's top point (scaled to the
+        subject) at the subject's distance; None before a pose is known or where the ray
+        meets that height too obliquely to tell distance (a top near the camera's height).
+        """
+        if self._top_height is None:
+            return None
+        ut = float(np.flatnonzero(mask[top]).mean())
+        d = self.cam.pixel_ray(np.array([ut, top - 0.5]))
+        c = self.cam.center
+        dh = float(np.hypot(d[0], d[2]))
+        rise = self._top_height - c[1]
+        if d[1] * rise <= 0 or abs(d[1]) < TOP_MIN_SLOPE * dh or abs(rise) < TOP_MIN_RISE_M:
+            return None
+        dist = rise * dh / d[1]
+        g = c + d * (dist / dh)
+        g[1] = 0.0
+        depth = float(self.cam.world_to_camera(g)[2])
+        return depth if 0.3 < depth < 50 else None
+
+    def _node_top_height(self, node: int, off: np.ndarray) -> float:
+        """Height above the ground, metres, of the top of level-2 ``node`` seen at offset ``off``.
+
+        The canonical top pixel's ray met with the vertical plane through the anchor that
+        faces the camera (the model's own size; times the subject's scale for the subject).
+        """
+        top, u = self._node_tops[node]
+        d = self.cam.pixel_ray(np.array([u + off[0], top + off[1] - 0.5]))
+        c = self.cam.center
+        n = c - self._anchor
+        n[1] = 0.0
+        n /= max(float(np.linalg.norm(n)), 1e-9)
+        s = ((self._anchor - c) @ n) / (d @ n)
+        return float((c + s * d)[1])
 
     def canonical_mask(self, mask: np.ndarray, G: np.ndarray, k: float) -> np.ndarray:
         """Warp an observed (240, 320) mask into the canonical placement."""
@@ -352,8 +420,11 @@ class Tracker:
             self.filter.widen(2.0)
             if self._frames_lost > 3:
                 self.filter.reset()
+                self._facing = None
             return res
         self._frames_lost = 0
+        if self.config.adapt_scale:
+            self._measure_scale(mask)
         fresh = self.filter.nodes.size == 0
         res = self._track(res, mask, *gp)
         if fresh:
@@ -389,11 +460,13 @@ class Tracker:
         contact = self.tree.contact[pose_i].astype(np.float64) - self.tree.poses[pose_i, :3]
         contact[1] = 0.0
         self._contact_offset = scale * (rot @ contact)
+        self._top_height = scale * self._node_top_height(node, off) if self._head_on_top[pose_i] else None
         self._depth = self._prev_depth
         refined = self.ground_position(mask)
         self._fill(res, pose_i, G if refined is None else refined[0], scale, off)
-        if self.config.adapt_scale:
-            self._adapt_scale(canon, node)
+        if self._choose_facing(res):
+            n = self._plane_normal(res.root)
+            self._contact_offset = self._contact_offset - 2.0 * (self._contact_offset @ n) * n
         res.node = node
         res.distance = d_best
         w = np.exp(self.filter.log_w)
@@ -402,23 +475,58 @@ class Tracker:
         res.spread_m = float(np.sqrt((w * ((f - mean) ** 2).sum(-1).mean(-1)).sum()))
         return res
 
-    def _adapt_scale(self, canon: np.ndarray, node: int) -> None:
+    def _measure_scale(self, mask: np.ndarray) -> None:
         """Measure the subject's size relative to the model from silhouette heights.
 
-        Adapted over the first ``SCALE_FRAMES`` usable frames of a session, then frozen: a
-        person does not change size, and a fixed factor keeps the BVH skeleton exact.
+        The median of :class:`HeightGauge` over the first ``SCALE_FRAMES`` measurable frames
+        of a session (people start upright) against the model's own standing silhouette,
+        then frozen: a person does not change size, and a fixed factor keeps the BVH
+        skeleton exact.
         """
-        if self._scale_updates >= SCALE_FRAMES:
+        if len(self._heights) >= SCALE_FRAMES or self._model_height is None:
             return
-        rows = np.flatnonzero(canon.any(axis=1))
-        if rows.size < 10 or rows[0] == 0 or rows[-1] == canon.shape[0] - 1:
+        h = self._gauge(mask)
+        if h is None:
             return
-        top, bottom = self._node_rows[node]
-        r = (rows[-1] + 1 - rows[0]) / max(bottom - top, 1)
-        if not 0.75 < r < 1.33:
-            return
-        self._log_scale = float(np.clip(self._log_scale + 0.3 * math.log(r), -0.5, 0.4))
-        self._scale_updates += 1
+        self._heights.append(h)
+        r = float(np.median(self._heights)) / self._model_height
+        self._log_scale = float(np.clip(math.log(r), -0.5, 0.4))
+
+    def _plane_normal(self, root: np.ndarray) -> np.ndarray:
+        """(3,) horizontal unit direction from the camera to ``root``."""
+        n = np.asarray(root, float) - self.cam.center
+        n[1] = 0.0
+        return n / max(float(np.linalg.norm(n)), 1e-9)
+
+    def _choose_facing(self, res: FrameResult) -> bool:
+        """Report the estimate or its :func:`view_twin`, whichever keeps the body's turn going.
+
+        A silhouette shows a body and its twin (reflected front to back across the plane
+        through the root facing the camera) alike, so the tree's choice between them is
+        close to chance. The front is predicted from the last one and its rate of turn
+        (facing the camera on a fresh track); the twin is taken when it is nearer the
+        prediction by more than ``FACING_MARGIN``. Returns whether the twin was taken.
+        """
+        yaw = float(_forward_yaw(res.joints_3d[None])[0])
+        joints, pose = view_twin(res.joints_3d, res.pose, self._plane_normal(res.root))
+        yaw_twin = float(_forward_yaw(joints[None])[0])
+        if self._facing is None:
+            c = self.cam.center
+            predicted = math.atan2(c[0] - res.root[0], c[2] - res.root[2])
+        else:
+            predicted = self._facing + self._turn * self._dt
+        twin = _angle(yaw_twin - predicted) + FACING_MARGIN < _angle(yaw - predicted)
+        if twin:
+            res.joints_3d, res.pose = joints, pose
+            res.joints_2d = self.camera.project(joints)
+            hidden = np.isin(CONTRACT_NAMES, res.occluded)[MIRROR_CONTRACT]
+            res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
+            yaw = yaw_twin
+        if self._facing is not None:
+            rate = float(wrap_angles(yaw - self._facing)) / self._dt
+            self._turn = float(np.clip(0.7 * self._turn + 0.3 * rate, -MAX_TURN_RAD_S, MAX_TURN_RAD_S))
+        self._facing = yaw
+        return twin
 
     def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
         """Rotation about +y (3, 3) and angle turning the canonical view into the view from ``ground``."""
@@ -454,45 +562,126 @@ class Tracker:
         res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
 
 
-def estimate_height(masks: list[np.ndarray], camera: Camera) -> float | None:
-    """Subject height in metres from upright silhouettes (240x320) seen by ``camera``.
+class HeightGauge:
+    """Standing height of a subject, metres, from single silhouettes seen by a camera.
 
     The lowest pixel gives a ground point, corrected by where that pixel falls for a model
     standing upright at a known place (the toes reach forward and the soles' front edge is
     what the camera sees lowest); the top pixel's ray is met with the vertical plane
-    through the subject's feet facing the camera. Returns the median over frames, or None.
+    through the subject's feet facing the camera.
+
+    Parameters
+    ----------
+    camera : Camera
+        Any resolution; silhouettes are measured at ``TRACK_RESOLUTION``.
     """
-    from .body import neutral_pose, put_on_floor, select_body
+
+    def __init__(self, camera: Camera) -> None:
+        from .body import select_body
+
+        self.cam = camera.scaled(*TRACK_RESOLUTION)
+        foot = foot_pixels(standing_silhouette(select_body(height=1.70), self.cam)[None])[0]
+        anchor, _ = canonical_anchor(self.cam)
+        self._toe = self.cam.ground_point(foot) - anchor if np.all(np.isfinite(foot)) else np.zeros(3)
+
+    def __call__(self, mask: np.ndarray) -> float | None:
+        """Height in metres of the (240, 320) bool silhouette ``mask``, or None where the
+        silhouette is too small or touches the image's top or bottom edge."""
+        rows = np.flatnonzero(mask.sum(axis=1) >= 2)
+        if rows.size < 10 or rows[-1] >= mask.shape[0] - 2 or rows[0] <= 1:
+            return None
+        vt = rows[0]
+        ut = np.flatnonzero(mask[vt]).mean()
+        g = self.cam.ground_point(foot_pixels(mask[None])[0]) - self._toe
+        if not np.all(np.isfinite(g)):
+            return None
+        c = self.cam.center
+        n = c - g
+        n[1] = 0.0
+        n /= max(np.linalg.norm(n), 1e-9)
+        d = self.cam.pixel_ray(np.array([ut, vt - 0.5]))
+        denom = d @ n
+        if abs(denom) < 1e-9:
+            return None
+        h = float((c + ((g - c) @ n) / denom * d)[1])
+        return h if 0.3 < h < 3.0 else None
+
+
+def standing_silhouette(body, cam: Camera) -> np.ndarray:
+    """(H, W) bool silhouette of ``body`` standing upright, arms down, at the canonical place."""
+    from .body import neutral_pose, put_on_floor
     from .mocap import heading, set_heading
     from .render import render_silhouettes
-    from .tree import canonical_anchor
 
-    cam = camera.scaled(*TRACK_RESOLUTION)
-    ref = select_body(height=1.70)
     anchor, facing = canonical_anchor(cam)
     pose = neutral_pose(arm_down_deg=70.0)
     pose[0], pose[2] = anchor[0], anchor[2]
-    pose = put_on_floor(ref, set_heading(pose[None], heading(pose[None]) + facing), per_frame=True)
-    foot = foot_pixels(render_silhouettes(ref, pose, cam))[0]
-    toe = cam.ground_point(foot) - anchor if np.all(np.isfinite(foot)) else np.zeros(3)
-    c = cam.center
-    hs = []
-    for m in masks:
-        rows = np.flatnonzero(m.sum(axis=1) >= 2)
-        if rows.size < 10 or rows[-1] >= m.shape[0] - 2 or rows[0] <= 1:
-            continue
-        vt = rows[0]
-        ut = np.flatnonzero(m[vt]).mean()
-        g = cam.ground_point(foot_pixels(m[None])[0]) - toe
-        if not np.all(np.isfinite(g)):
-            continue
-        n = c - g
-        n[1] = 0.0
-        n /= np.linalg.norm(n)
-        d = cam.pixel_ray(np.array([ut, vt - 0.5]))
-        denom = d @ n
-        if abs(denom) < 1e-9:
-            continue
-        s = ((g - c) @ n) / denom
-        hs.append((c + s * d)[1])
+    pose = put_on_floor(body, set_heading(pose[None], heading(pose[None]) + facing), per_frame=True)
+    return render_silhouettes(body, pose, cam)[0]
+
+
+def fuse_depths(from_feet: float | None, from_top: float | None) -> float | None:
+    """One camera depth, metres, from the feet's and the top's estimates (either may be None).
+
+    Losing part of the silhouette (feet or head missed by the background model) only ever
+    moves a reading further away, so where the two disagree by more than
+    ``DEPTH_AGREEMENT_M`` the nearer one is taken; otherwise the feet's, which do not
+    depend on the subject's size, count for ``FEET_WEIGHT``.
+    """
+    if from_feet is None or from_top is None:
+        return from_feet if from_top is None else from_top
+    if abs(from_feet - from_top) > DEPTH_AGREEMENT_M:
+        return min(from_feet, from_top)
+    return FEET_WEIGHT * from_feet + (1.0 - FEET_WEIGHT) * from_top
+
+
+def _angle(a: float) -> float:
+    """Size of an angle difference, radians in [0, pi]."""
+    return abs(float(wrap_angles(a)))
+
+
+def view_twin(joints: np.ndarray, pose: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The body reflected front to back: same silhouette, the other side facing the camera.
+
+    The reflection is through the vertical plane through the root with horizontal unit
+    ``normal`` (the viewing direction); left and right exchange roles, so the joints keep
+    their meaning. Seen from the camera (orthographically) the twin's silhouette is the
+    body's own.
+
+    Parameters
+    ----------
+    joints : (15, 3) float ndarray
+        Contract joints, world metres.
+    pose : (78,) float ndarray
+        The pose vector, its root at ``pose[:3]``.
+    normal : (3,) float ndarray
+        Unit, horizontal.
+
+    Returns
+    -------
+    joints : (15, 3) float64 ndarray
+    pose : (78,) float64 ndarray
+    """
+    from .mocap import rotate_heading
+
+    root = np.asarray(pose[:3], float)
+    n = np.asarray(normal, float)
+    rel = np.asarray(joints, float) - root
+    out_joints = (rel - 2.0 * (rel @ n)[:, None] * n + root)[MIRROR_CONTRACT]
+    q = np.asarray(pose, float).copy()
+    q[:3] = 0.0
+    # reflection with normal R_y(a) x = R_y(2a) applied after the reflection x -> -x
+    a = math.atan2(-n[2], n[0])
+    q = rotate_heading(mirror_poses(q[None]), 2.0 * a)[0]
+    q[:3] = root
+    return out_joints, q
+
+
+def estimate_height(masks: list[np.ndarray], camera: Camera) -> float | None:
+    """Subject height in metres from upright silhouettes (240x320) seen by ``camera``.
+
+    The median of :class:`HeightGauge` over the frames, or None when no frame measures.
+    """
+    gauge = HeightGauge(camera)
+    hs = [h for h in map(gauge, masks) if h is not None]
     return float(np.median(hs)) if hs else None

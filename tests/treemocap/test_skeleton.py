@@ -85,3 +85,27 @@ def test_contract_joints_head_is_midpoint():
     h = CONTRACT_NAMES.index("head")
     assert np.allclose(j[:, h], 0.5 * (pos[:, NAMES.index("Head")] + pos[:, NAMES.index("HeadTop")]))
     assert np.allclose(j[:, CONTRACT_NAMES.index("left_elbow")], pos[:, NAMES.index("LeftForeArm")])
+
+
+@given(st.integers(0, 2**31 - 1))
+def test_mirror_poses_reflects_the_body_in_x(seed):
+    from treemocap.body import get_body
+    from treemocap.skeleton import MIRROR_POINTS, mirror_poses
+
+    rng = np.random.default_rng(seed)
+    p = rng.normal(0.0, 0.7, (4, POSE_DIM))
+    sk = get_body("W06").skeleton
+    a = forward_kinematics(sk, p)[0]
+    b = forward_kinematics(sk, mirror_poses(p))[0]
+    assert np.allclose(b, a[:, MIRROR_POINTS] * [-1.0, 1.0, 1.0], atol=1e-9)
+    assert np.allclose(mirror_poses(mirror_poses(p)), p)
+
+
+def test_mirror_tables_pair_left_with_right():
+    from treemocap.skeleton import MIRROR_CONTRACT, MIRROR_POINTS
+
+    assert NAMES[MIRROR_POINTS[NAMES.index("LeftHand")]] == "RightHand"
+    assert NAMES[MIRROR_POINTS[NAMES.index("RHipJoint")]] == "LHipJoint"
+    assert NAMES[MIRROR_POINTS[NAMES.index("Head")]] == "Head"
+    assert CONTRACT_NAMES[MIRROR_CONTRACT[CONTRACT_NAMES.index("left_knee")]] == "right_knee"
+    assert (MIRROR_POINTS[MIRROR_POINTS] == np.arange(N_POINTS)).all()

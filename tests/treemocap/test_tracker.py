@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from treemocap.body import get_body
-from treemocap.camera import default_camera
+from treemocap.camera import Camera, default_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
@@ -84,3 +84,57 @@ def test_estimate_height():
         m = render_silhouettes(body, p, default_camera().scaled(320, 240))
         h = estimate_height(list(m), default_camera())
         assert h == pytest.approx(body.height_m, rel=0.04), bid
+
+
+def test_view_twin_has_the_same_silhouette_and_faces_the_other_way(shared_mocap):
+    from treemocap.body import neutral_pose, put_on_floor
+    from treemocap.evaluate import facing
+    from treemocap.mocap import set_heading
+    from treemocap.tracker import view_twin
+
+    body = get_body("M04")
+    cam = default_camera()
+    pose = neutral_pose(arm_down_deg=60.0)
+    pose[0], pose[2] = 0.4, -0.3
+    pose = put_on_floor(body, set_heading(pose[None], 0.5), per_frame=True)[0]
+    joints = contract_joints(forward_kinematics(body.skeleton, pose[None])[0])[0]
+    n = pose[:3] - cam.center
+    n[1] = 0.0
+    n /= np.linalg.norm(n)
+    tj, twin = view_twin(joints, pose, n)
+    fk = contract_joints(forward_kinematics(body.skeleton, twin[None])[0])[0]
+    assert np.allclose(fk, tj, atol=1e-9)
+    # the front's component along the view flips, the one across it stays
+    f, g, v = facing(joints), facing(tj), n[[0, 2]]
+    assert f @ v == pytest.approx(-(g @ v), abs=1e-6)
+    assert f @ [v[1], -v[0]] == pytest.approx(g @ [v[1], -v[0]], abs=1e-6)
+    # seen from far away along the normal (nearly orthographic) the two silhouettes are one
+    far = Camera(320, 240, 2770.0, 2770.0, 159.5, 119.5, cam.R, cam.R @ -np.array([0.4, 1.0, 30.0]))
+    _, twin = view_twin(joints, pose, np.array([0.0, 0.0, -1.0]))
+    a, b = render_silhouettes(body, np.stack([pose, twin]), far)
+    assert (a & b).sum() / (a | b).sum() > 0.95
+
+
+def test_fuse_depths_takes_the_nearer_reading_when_they_disagree():
+    from treemocap.tracker import DEPTH_AGREEMENT_M, FEET_WEIGHT, fuse_depths
+
+    assert fuse_depths(None, None) is None
+    assert fuse_depths(3.0, None) == 3.0
+    assert fuse_depths(None, 2.5) == 2.5
+    assert fuse_depths(4.0, 3.0) == 3.0  # feet lost: they read too far
+    assert fuse_depths(3.0, 3.0 + 2 * DEPTH_AGREEMENT_M) == 3.0  # head lost
+    assert fuse_depths(3.0, 3.1) == pytest.approx(FEET_WEIGHT * 3.0 + (1 - FEET_WEIGHT) * 3.1)
+
+
+def test_scale_of_a_small_subject_is_measured(small_tree, shared_mocap):
+    """A child tracked with the adult tree gets its size factor from its standing height."""
+    from treemocap.body import neutral_pose, put_on_floor
+
+    child = get_body("C05")
+    p = neutral_pose(arm_down_deg=70.0)
+    p = put_on_floor(child, np.repeat(p[None], 3, axis=0), per_frame=True)
+    masks = render_silhouettes(child, p, default_camera().scaled(320, 240))
+    tr = Tracker(small_tree, default_camera())
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+    assert r.scale == pytest.approx(child.height_m / get_body("M04").height_m, rel=0.05)

@@ -14,7 +14,13 @@ foreground when
 * its gain-corrected intensity is more than :attr:`BackgroundConfig.intensity_threshold`
   standard deviations off and its ratio to the background lies outside
   ``[shadow_ratio, highlight_ratio]``: a shadow darkens a pixel and keeps its chromaticity, so
-  moderate darkening alone is background.
+  moderate darkening alone is background, or
+* the background is textured there and the frame has lost its texture: the normalized
+  cross-correlation of frame and background intensity over a small window is under
+  :attr:`BackgroundConfig.texture_ncc` while the intensity is
+  :attr:`BackgroundConfig.texture_diff` standard deviations off. A shadow scales the texture
+  and keeps the correlation; a person in front replaces it, even in the background's own
+  colours (dark trousers on grey gravel, skin before a tabby cat's fur).
 
 Under a shadow the chromaticity of a darker pixel is noisier: its chroma variance is scaled by
 ``1 / ratio**2`` (sensor noise over a smaller intensity). Where the background or the frame is
@@ -78,6 +84,20 @@ class BackgroundConfig:
     learning_rate : float
         Rate of :meth:`BackgroundModel.update` at background pixels; 0 (default) freezes the
         model.
+    texture_ncc : float
+        Correlation of frame and background texture under which a changed pixel of a
+        textured background is foreground; -1 here and in ``texture_ncc_dark`` turns the
+        texture test off.
+    texture_ncc_dark : float
+        The same for pixels darker than the background, which are more likely a soft
+        shadow's edge.
+    texture_std : float
+        Local standard deviation of the background's intensity (``R + G + B``) from which
+        it counts as textured.
+    texture_diff : float
+        Standard deviations the intensity must be off for the texture test.
+    texture_radius : int
+        Half-size of the square correlation window, pixels.
     """
 
     chroma_threshold: float = 5.0
@@ -92,6 +112,11 @@ class BackgroundConfig:
     keep_fraction: float = 1.0
     max_hole_fraction: float = 0.02
     learning_rate: float = 0.0
+    texture_ncc: float = 0.4
+    texture_ncc_dark: float = 0.25
+    texture_std: float = 8.0
+    texture_diff: float = 4.0
+    texture_radius: int = 2
 
     def __post_init__(self) -> None:
         for name in ("chroma_threshold", "intensity_threshold", "chroma_std_floor", "intensity_std_floor"):
@@ -99,6 +124,9 @@ class BackgroundConfig:
                 raise ValueError(f"BackgroundConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.shadow_ratio <= 1 <= self.highlight_ratio:
             raise ValueError("BackgroundConfig needs 0 < shadow_ratio <= 1 <= highlight_ratio")
+        if not (-1 <= self.texture_ncc <= 1 and -1 <= self.texture_ncc_dark <= 1) or self.texture_radius < 1:
+            raise ValueError("BackgroundConfig needs texture_ncc and texture_ncc_dark in [-1, 1] and "
+                             "texture_radius >= 1")
         if not 0 < self.keep_fraction <= 1 or not 0 <= self.max_hole_fraction or not 0 <= self.learning_rate <= 1:
             raise ValueError("BackgroundConfig needs keep_fraction in (0, 1], max_hole_fraction >= 0, "
                              "learning_rate in [0, 1]")
@@ -391,6 +419,27 @@ class BackgroundModel:
         self._inv_mean = np.ascontiguousarray(1.0 / self.mean_intensity, dtype=np.float32)
         self.mean_chroma = np.ascontiguousarray(self.mean_chroma, dtype=np.float32)
         self.mean_intensity = np.ascontiguousarray(self.mean_intensity, dtype=np.float32)
+        mu = self.mean_intensity
+        self._box_mean = self._box(mu)
+        self._box_var = np.maximum(self._box(mu * mu) - self._box_mean**2, 0.0)
+        self._textured = self._box_var > np.float32(self.config.texture_std**2)
+
+    def _box(self, image: np.ndarray) -> np.ndarray:
+        k = 2 * self.config.texture_radius + 1
+        return cv2.boxFilter(image, -1, (k, k), borderType=cv2.BORDER_REFLECT)
+
+    def _texture_lost(self, frame: np.ndarray) -> np.ndarray:
+        """(H, W) bool: textured background whose texture the frame does not show."""
+        cfg = self.config
+        i = frame.sum(axis=2, dtype=np.float32) * np.float32(1.0 / self.gain)
+        mu = self.mean_intensity
+        mf = self._box(i)
+        var_f = np.maximum(self._box(i * i) - mf * mf, 0.0)
+        cov = self._box(i * mu) - mf * self._box_mean
+        ncc = cov / np.sqrt(var_f * self._box_var + np.float32(1e-6))
+        changed = np.abs(i - mu) > np.float32(cfg.texture_diff) * self.std_intensity
+        limit = np.where(i < mu, np.float32(cfg.texture_ncc_dark), np.float32(cfg.texture_ncc))
+        return self._textured & changed & (ncc < limit)
 
     def estimate_gain(self, frame: np.ndarray) -> float:
         """Global gain of a frame relative to the background (1 = unchanged).
@@ -434,6 +483,8 @@ class BackgroundModel:
                   self.gain, np.float32(cfg.chroma_threshold**2), np.float32(cfg.intensity_threshold),
                   np.float32(cfg.shadow_ratio), np.float32(cfg.highlight_ratio),
                   np.float32(cfg.dark_intensity), out)
+        if max(cfg.texture_ncc, cfg.texture_ncc_dark) > -1:
+            out |= self._texture_lost(frame)
         return out
 
     def apply(self, frame: np.ndarray) -> np.ndarray:

@@ -623,15 +623,16 @@ def standing_silhouette(body, cam: Camera) -> np.ndarray:
 def fuse_depths(from_feet: float | None, from_top: float | None) -> float | None:
     """One camera depth, metres, from the feet's and the top's estimates (either may be None).
 
-    Losing part of the silhouette (feet or head missed by the background model) only ever
-    moves a reading further away, so where the two disagree by more than
-    ``DEPTH_AGREEMENT_M`` the nearer one is taken; otherwise the feet's, which do not
-    depend on the subject's size, count for ``FEET_WEIGHT``.
+    The feet's reading does not depend on the subject's size or on which body part is on
+    top (a hand raised faster than the pose estimate follows reads as much nearer), so where
+    the two disagree by more than ``DEPTH_AGREEMENT_M`` it is taken alone; where they agree
+    it counts for ``FEET_WEIGHT``. The top's alone serves where the feet are not seen (cut
+    off by the image's bottom edge).
     """
     if from_feet is None or from_top is None:
         return from_feet if from_top is None else from_top
     if abs(from_feet - from_top) > DEPTH_AGREEMENT_M:
-        return min(from_feet, from_top)
+        return from_feet
     return FEET_WEIGHT * from_feet + (1.0 - FEET_WEIGHT) * from_top
 
 

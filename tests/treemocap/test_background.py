@@ -133,3 +133,28 @@ def test_config_validates():
         bg.BackgroundConfig(shadow_ratio=1.5)
     with pytest.raises(ValueError, match="chroma_threshold"):
         bg.BackgroundConfig(chroma_threshold=0.0)
+
+
+def test_texture_test_finds_a_person_in_the_backgrounds_own_colours():
+    """Grey gravel-like texture; a flat patch of its mean grey and a shadow that scales it."""
+    rng = np.random.default_rng(3)
+    grain = cv2.GaussianBlur(rng.normal(0.0, 1.0, (H, W)).astype(np.float32), (0, 0), 1.5)
+    base = np.repeat((140.0 + 120.0 * grain)[..., None], 3, axis=2).clip(0, 255)
+    bg_frames = np.stack([_shot(base, 1.0, rng) for _ in range(10)])
+    person = np.zeros((H, W), bool)
+    person[60:200, 100:150] = True
+    shadow = np.zeros((H, W), bool)
+    shadow[150:220, 200:300] = True
+    frame = base.copy()
+    frame[person] = base.mean(axis=(0, 1)) * 0.8  # flat, a little darker: reads as shadow by colour
+    frame[shadow] *= 0.6
+    frame = _shot(frame, 1.0, rng)
+    plain = bg.BackgroundModel.from_frames(bg_frames, config=bg.BackgroundConfig(texture_ncc=-1, texture_ncc_dark=-1))
+    model = bg.BackgroundModel.from_frames(bg_frames)
+
+    def iou(m):
+        return (m & person).sum() / (m | person).sum()
+
+    assert iou(model.apply(frame)) > 0.85
+    assert iou(plain.apply(frame)) < 0.6
+    assert model.apply(frame)[shadow].mean() < 0.05

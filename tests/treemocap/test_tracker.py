@@ -115,13 +115,13 @@ def test_view_twin_has_the_same_silhouette_and_faces_the_other_way(shared_mocap)
     assert (a & b).sum() / (a | b).sum() > 0.95
 
 
-def test_fuse_depths_takes_the_nearer_reading_when_they_disagree():
+def test_fuse_depths_trusts_the_feet_when_the_readings_disagree():
     from treemocap.tracker import DEPTH_AGREEMENT_M, FEET_WEIGHT, fuse_depths
 
     assert fuse_depths(None, None) is None
     assert fuse_depths(3.0, None) == 3.0
     assert fuse_depths(None, 2.5) == 2.5
-    assert fuse_depths(4.0, 3.0) == 3.0  # feet lost: they read too far
+    assert fuse_depths(3.0, 2.0) == 3.0  # a hand raised above the head reads nearer
     assert fuse_depths(3.0, 3.0 + 2 * DEPTH_AGREEMENT_M) == 3.0  # head lost
     assert fuse_depths(3.0, 3.1) == pytest.approx(FEET_WEIGHT * 3.0 + (1 - FEET_WEIGHT) * 3.1)
 

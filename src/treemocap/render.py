@@ -360,6 +360,52 @@ def occluded_parts(labels: np.ndarray, *, visible_parts: np.ndarray | None = Non
     return occ[0] if single else occ
 
 
+def outline_hidden_parts(labels: np.ndarray, *, min_share: float = 0.2) -> np.ndarray:
+    """Which parts the silhouette does not show: little of their edge is on its outline.
+
+    A part behind the body, and equally a part in front of it (an arm across the chest),
+    leaves the silhouette as it is: only edge pixels on the outline tell where a part is.
+    A part counts as hidden when fewer than ``min_share`` of its edge pixels (its pixels
+    with a 4-neighbour of another label) lie on the silhouette's outline (their neighbour
+    is background or beyond the image), or when it has no pixel.
+
+    Parameters
+    ----------
+    labels : (N, H, W) or (H, W) uint8 ndarray
+        Part-label images (:func:`render_labels`).
+    min_share : float
+
+    Returns
+    -------
+    (N, 14) or (14,) bool ndarray
+    """
+    lab = np.asarray(labels)
+    single = lab.ndim == 2
+    lab = lab.reshape((1,) + lab.shape) if single else lab
+    if lab.ndim != 3:
+        raise ValueError(f"labels must have shape (N, H, W) or (H, W), got {np.shape(labels)}")
+    pad = np.pad(lab, ((0, 0), (1, 1), (1, 1)))
+    centre = pad[:, 1:-1, 1:-1]
+    neighbours = (pad[:, :-2, 1:-1], pad[:, 2:, 1:-1], pad[:, 1:-1, :-2], pad[:, 1:-1, 2:])
+    edge = np.zeros(lab.shape, bool)
+    outline = np.zeros(lab.shape, bool)
+    for nb in neighbours:
+        edge |= nb != centre
+        outline |= nb == 0
+    edge &= centre > 0
+    outline &= centre > 0
+    n = lab.shape[0]
+    base = (N_PARTS + 1) * np.arange(n)[:, None]
+
+    def count(sel: np.ndarray) -> np.ndarray:
+        keys = (np.where(sel, lab, 0).reshape(n, -1).astype(np.int64) + base).ravel()
+        return np.bincount(keys, minlength=n * (N_PARTS + 1)).reshape(n, N_PARTS + 1)[:, 1:]
+
+    e, o = count(edge), count(outline)
+    hidden = (e == 0) | (o < min_share * e)
+    return hidden[0] if single else hidden
+
+
 #: Display colours (BGR, uint8) of the labels 0..14 for sheets and overlays.
 PART_COLOURS = np.array([
     (0, 0, 0), (180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148),

@@ -24,9 +24,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from .body import PARTS
+from .body import PARTS, get_body
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma
+from .render import outline_hidden_parts, render_labels
 from .silhouette import DistanceConfig, distances, frame_weights, runs_bbox
 from .skeleton import CONTRACT_NAMES, MIRROR_CONTRACT, mirror_poses, wrap_angles
 from .tree import TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels
@@ -87,10 +88,15 @@ TOP_MIN_RISE_M = 0.15
 #: do, the feet's counts for this much.
 DEPTH_AGREEMENT_M = 0.25
 FEET_WEIGHT = 0.5
-#: How much nearer the predicted front a body's twin must face to be reported instead,
-#: radians; and the fastest turn the prediction follows, radians per second.
+#: Front/back choice: a body and its twin closer than FACING_SPLIT (seen nearly side on)
+#: are not told apart; otherwise the twin must face the predicted front by FACING_MARGIN
+#: more closely to be reported. The predicted front follows each reported one by
+#: FACING_GAIN and turns at a rate smoothed by TURN_GAIN, never faster than MAX_TURN_RAD_S.
+FACING_SPLIT = math.radians(60.0)
 FACING_MARGIN = math.radians(10.0)
-MAX_TURN_RAD_S = math.radians(360.0)
+FACING_GAIN = 0.5
+TURN_GAIN = 0.15
+MAX_TURN_RAD_S = math.radians(180.0)
 
 
 def occluded_mask(bits: int) -> tuple[np.ndarray, np.ndarray]:
@@ -248,11 +254,10 @@ class Tracker:
         self._frames_lost = 0
         self._log_scale = 0.0  # log of subject size / model size
         self._heights: list[float] = []
+        self._body = get_body(tree.body_id)
         if config.adapt_scale:
-            from .body import get_body
-
             self._gauge = HeightGauge(camera)
-            self._model_height = self._gauge(standing_silhouette(get_body(tree.body_id), self.cam))
+            self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
         view = self.cam.R[2].copy()
         view[1] = 0.0
         self._view = view / max(np.linalg.norm(view), 1e-9)  # horizontal viewing direction
@@ -492,6 +497,18 @@ class Tracker:
         r = float(np.median(self._heights)) / self._model_height
         self._log_scale = float(np.clip(math.log(r), -0.5, 0.4))
 
+    def _unseen_bits(self, pose_i: int) -> int:
+        """Bitmask of the parts the silhouette of tree pose ``pose_i`` does not show (eq. 9).
+
+        Rendered as the tree saw it; a part counts when it leaves no pixel on the outline
+        (:func:`treemocap.render.outline_hidden_parts`): hidden behind the body or in front
+        of it alike, the silhouette says nothing of where it is.
+        """
+        labels = render_labels(self._body, self.tree.poses[pose_i][None].astype(np.float64), self.tree.camera)
+        hidden = outline_hidden_parts(labels)[0]
+        hidden[PARTS.index("torso")] = False  # the core: its edge is mostly where limbs join
+        return int((hidden.astype(np.int64) << np.arange(len(PARTS))).sum())
+
     def _plane_normal(self, root: np.ndarray) -> np.ndarray:
         """(3,) horizontal unit direction from the camera to ``root``."""
         n = np.asarray(root, float) - self.cam.center
@@ -503,9 +520,10 @@ class Tracker:
 
         A silhouette shows a body and its twin (reflected front to back across the plane
         through the root facing the camera) alike, so the tree's choice between them is
-        close to chance. The front is predicted from the last one and its rate of turn
-        (facing the camera on a fresh track); the twin is taken when it is nearer the
-        prediction by more than ``FACING_MARGIN``. Returns whether the twin was taken.
+        close to chance. The front is predicted from a smoothed track of the reported ones
+        and its rate of turn (facing the camera on a fresh track); the twin is taken when
+        the two are told apart (more than ``FACING_SPLIT``) and it is nearer the prediction
+        by more than ``FACING_MARGIN``. Returns whether the twin was taken.
         """
         yaw = float(_forward_yaw(res.joints_3d[None])[0])
         joints, pose = view_twin(res.joints_3d, res.pose, self._plane_normal(res.root))
@@ -515,17 +533,21 @@ class Tracker:
             predicted = math.atan2(c[0] - res.root[0], c[2] - res.root[2])
         else:
             predicted = self._facing + self._turn * self._dt
-        twin = _angle(yaw_twin - predicted) + FACING_MARGIN < _angle(yaw - predicted)
+        twin = (_angle(yaw_twin - yaw) > FACING_SPLIT
+                and _angle(yaw_twin - predicted) + FACING_MARGIN < _angle(yaw - predicted))
         if twin:
             res.joints_3d, res.pose = joints, pose
             res.joints_2d = self.camera.project(joints)
             hidden = np.isin(CONTRACT_NAMES, res.occluded)[MIRROR_CONTRACT]
             res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
             yaw = yaw_twin
-        if self._facing is not None:
-            rate = float(wrap_angles(yaw - self._facing)) / self._dt
-            self._turn = float(np.clip(0.7 * self._turn + 0.3 * rate, -MAX_TURN_RAD_S, MAX_TURN_RAD_S))
-        self._facing = yaw
+        if self._facing is None:
+            self._facing, self._turn = yaw, 0.0
+        else:
+            step = FACING_GAIN * float(wrap_angles(yaw - predicted))
+            self._facing = predicted + step
+            rate = np.clip(self._turn + step / self._dt, -MAX_TURN_RAD_S, MAX_TURN_RAD_S)
+            self._turn = float((1.0 - TURN_GAIN) * self._turn + TURN_GAIN * rate)
         return twin
 
     def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
@@ -557,7 +579,7 @@ class Tracker:
         res.pose = pose
         res.scale = scale
         bits = int(tree.occluded[pose_i])
-        self._occluded_bits = bits
+        self._occluded_bits = self._unseen_bits(pose_i)
         hidden, _ = occluded_mask(bits)
         res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
 

@@ -261,3 +261,23 @@ def test_bad_input():
         render_silhouettes(b, np.zeros((2, 77)), cam)
     with pytest.raises(ValueError, match="labels"):
         occluded_parts(np.full((4, 4), 99, np.uint8))
+
+
+def test_outline_hidden_parts_include_an_arm_in_front_of_the_body():
+    """Seen side on, the near arm hangs inside the torso's outline: in view, yet the
+    silhouette does not show it; the far arm is hidden either way."""
+    from treemocap.render import outline_hidden_parts
+
+    b = get_body("M04")
+    cam = default_camera(320, 240)
+    pose = neutral_pose(root_height_m=b.root_height_m, arm_down_deg=88)
+    pose[angle_slice("Hips")][1] = np.pi / 2
+    labels = render_labels(b, pose[None], cam)
+    hidden = {PARTS[k] for k in np.flatnonzero(outline_hidden_parts(labels)[0])}
+    behind = {PARTS[k] for k in np.flatnonzero(occluded_parts(labels)[0])}
+    assert behind <= hidden
+    assert {"r_upper_arm", "r_forearm"} <= hidden - behind
+    assert not hidden & {"head", "r_thigh", "r_shin"}
+    front = neutral_pose(root_height_m=b.root_height_m, arm_down_deg=60)
+    assert not outline_hidden_parts(render_labels(b, front[None], cam)[0]).any()
+    assert outline_hidden_parts(np.zeros((8, 8), np.uint8)).all()

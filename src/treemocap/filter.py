@@ -75,6 +75,14 @@ class FilterTree(Protocol):
 Likelihood = Callable[[int, np.ndarray], np.ndarray]
 
 
+def smallest(values: np.ndarray, k: int) -> np.ndarray:
+    """Indices of the ``k`` smallest of ``values`` (1-D), ascending, ties by index."""
+    if k >= values.size:
+        return np.argsort(values, kind="stable")
+    part = np.argpartition(values, k - 1)[:k]
+    return part[np.lexsort((part, values[part]))]
+
+
 def log_normalize(logw: np.ndarray) -> np.ndarray:
     """Log-weights shifted so that ``exp`` sums to 1."""
     m = logw.max()
@@ -183,7 +191,7 @@ class TreeFilter:
             diag.log_lik.append(ll)
             if level == 2:
                 break
-            order = np.argsort(-post, kind="stable")[: cfg.expand[level]]
+            order = smallest(-post, cfg.expand[level])
             order = order[post[order] >= post[order[0]] - cfg.log_ratio]
             offs = tree.child_offsets[level]
             counts = offs[nodes[order] + 1] - offs[nodes[order]]
@@ -194,7 +202,7 @@ class TreeFilter:
             w = np.maximum(bias[level + 1][nodes], 1e-300)
             sums = np.add.reduceat(w, np.concatenate([[0], np.cumsum(counts)[:-1]]))
             uni = log_normalize(np.repeat(uni[order] - np.log(sums), counts) + np.log(w))
-        keep = np.argsort(-post, kind="stable")[: cfg.keep]
+        keep = smallest(-post, cfg.keep)
         keep = keep[post[keep] >= post[keep[0]] - cfg.log_ratio]
         self.nodes = nodes[keep]
         self.log_w = log_normalize(post[keep])

@@ -384,6 +384,9 @@ def outline_hidden_parts(labels: np.ndarray, *, min_share: float = 0.2) -> np.nd
     lab = lab.reshape((1,) + lab.shape) if single else lab
     if lab.ndim != 3:
         raise ValueError(f"labels must have shape (N, H, W) or (H, W), got {np.shape(labels)}")
+    rows, cols = np.flatnonzero(lab.any(axis=(0, 2))), np.flatnonzero(lab.any(axis=(0, 1)))
+    if rows.size:  # only the bounding box matters; the image border counts as outside
+        lab = lab[:, rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
     pad = np.pad(lab, ((0, 0), (1, 1), (1, 1)))
     centre = pad[:, 1:-1, 1:-1]
     neighbours = (pad[:, :-2, 1:-1], pad[:, 2:, 1:-1], pad[:, 1:-1, :-2], pad[:, 1:-1, 2:])

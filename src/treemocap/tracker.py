@@ -26,7 +26,7 @@ import numpy as np
 
 from .body import PARTS, get_body
 from .camera import Camera
-from .filter import FilterConfig, TreeFilter, occlusion_sigma
+from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_labels
 from .silhouette import DistanceConfig, distances, frame_weights, runs_bbox
 from .skeleton import CONTRACT_NAMES, MIRROR_CONTRACT, mirror_poses, wrap_angles
@@ -376,7 +376,7 @@ class Tracker:
                 # all nodes at the aligned position, then the offset search on the best few
                 dmin = distances(fw, 0, runs, indices=nodes)[:, 0]
                 off = np.zeros((nodes.size, 2), np.int64)
-                sel = np.argsort(dmin, kind="stable")[:cfg.refine_top]
+                sel = smallest(dmin, cfg.refine_top)
                 d = distances(fw, 0, runs, indices=nodes[sel], offsets=grids[0])
                 k = np.argmin(d, axis=1)
                 dmin[sel] = d[np.arange(sel.size), k]

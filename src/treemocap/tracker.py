@@ -27,9 +27,11 @@ import numpy as np
 from .body import PARTS, get_body
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
-from .render import outline_hidden_parts, render_labels
-from .silhouette import DistanceConfig, distances, frame_weights, runs_bbox
-from .skeleton import CONTRACT_NAMES, MIRROR_CONTRACT, mirror_poses, wrap_angles
+from .render import outline_hidden_parts, render_labels, render_silhouettes
+from .silhouette import (DistanceConfig, FrameWeights, distances, frame_weights, level_weights, masks_to_runs,
+                         pyramid, runs_bbox)
+from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
+                       forward_kinematics, mirror_poses, wrap_angles)
 from .tree import TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels
 
 log = logging.getLogger(__name__)
@@ -88,6 +90,24 @@ TOP_MIN_RISE_M = 0.15
 #: do, the feet's counts for this much.
 DEPTH_AGREEMENT_M = 0.25
 FEET_WEIGHT = 0.5
+#: Limbs the refinement swaps, by the joints whose angles move them; a swap must lower the
+#: silhouette distance by this fraction.
+LIMBS: dict[str, tuple[str, ...]] = {
+    "left arm": ("LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand"),
+    "right arm": ("RightShoulder", "RightArm", "RightForeArm", "RightHand"),
+    "left leg": ("LHipJoint", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"),
+    "right leg": ("RHipJoint", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase"),
+}
+LIMB_CHANNELS: tuple[np.ndarray, ...] = tuple(
+    np.concatenate([np.arange(POSE_DIM)[angle_slice(j)] for j in joints]) for joints in LIMBS.values())
+LIMB_GAIN = 0.03
+#: Level (1 = 160x120) at which limb swaps are rendered and compared.
+LIMB_LEVEL = 1
+#: Depth from size (feet cut off): factors of the last depth tried, the posterior's poses
+#: scored, and the offset search radius (middle-level pixels).
+SIZE_FACTORS = np.array([0.86, 0.93, 1.0, 1.07, 1.15])
+SIZE_NODES = 16
+SIZE_OFFSET_RADIUS = 2
 #: Front/back choice: a body and its twin closer than FACING_SPLIT (seen nearly side on)
 #: are not told apart; otherwise the twin must face the predicted front by FACING_MARGIN
 #: more closely to be reported. The predicted front follows each reported one by
@@ -130,6 +150,11 @@ class TrackerConfig:
         Top-level nodes (best at zero offset) that get the top level's offset search.
     min_area : float
         Fewest foreground pixels, as a fraction of the 320x240 image, to count as a person.
+    refine_limbs : int
+        After the tree search, each limb of the chosen pose may take the angles of the same
+        limb in one of the ``refine_limbs`` bottom-level poses nearest the frame, where that
+        explains the silhouette better (a raised arm and a stride the database never held
+        together); 0 reports the tree's pose as it is.
     frontal_bias : float
         Concentration of the uniform prior towards facing the camera (0 = uniform).
     initial_bias : float
@@ -145,6 +170,7 @@ class TrackerConfig:
     min_area: float = 0.004
     adapt_scale: bool = True
     refine_top: int = 96
+    refine_limbs: int = 8
     frontal_bias: float = 3.0
     initial_bias: float = 8.0
 
@@ -255,6 +281,8 @@ class Tracker:
         self._log_scale = 0.0  # log of subject size / model size
         self._heights: list[float] = []
         self._body = get_body(tree.body_id)
+        h, w = tree.levels[LIMB_LEVEL].runs.shape
+        self._limb_cam = tree.camera.scaled(w, h)
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)
             self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
@@ -292,7 +320,11 @@ class Tracker:
             g = self.cam.ground_point(foot)
             if np.all(np.isfinite(g)):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
+        u_med = float(np.median(np.nonzero(mask)[1]))
         from_top = self._top_depth(mask, rows[0]) if rows[0] > 1 else None
+        if from_feet is None and self._depth is not None:
+            # feet cut off (walking up to the camera): the silhouette's size tells
+            from_top = self._size_depth(mask, u_med) or from_top
         depth = fuse_depths(from_feet, from_top)
         if depth is None or not 0.3 < depth < 50:
             depth = self._depth
@@ -306,17 +338,58 @@ class Tracker:
             depth = self._depth + float(np.clip(rate * step, -limit, limit))
         if depth is None:
             return None
-        u_med = float(np.median(np.nonzero(mask)[1]))
-        # the ground point at this camera depth seen in the median column
-        x = (u_med - self.cam.cx) * depth / self.cam.fx
+        G = self._ground_at(depth, u_med)
+        if G is None:
+            return None
+        self._depth = float(self.cam.world_to_camera(G)[2])
+        return G, self._depth / self._z0
+
+    def _ground_at(self, depth: float, u: float) -> np.ndarray | None:
+        """(3,) ground point at camera depth ``depth`` seen in image column ``u``, or None."""
+        x = (u - self.cam.cx) * depth / self.cam.fx
         r, t = self.cam.R[:, 1], self.cam.t
         if abs(r[1]) < 1e-6:
             return None
         y = t[1] - (r[0] * (x - t[0]) + r[2] * (depth - t[2])) / r[1]
         G = self.cam.R.T @ (np.array([x, y, depth]) - t)
         G[1] = 0.0
-        self._depth = float(self.cam.world_to_camera(G)[2])
-        return G, self._depth / self._z0
+        return G
+
+    def _size_depth(self, mask: np.ndarray, u_med: float) -> float | None:
+        """Camera depth at which the silhouette's size fits the current poses best, or None.
+
+        The frame is warped into the canonical placement at depths around the last one
+        (``SIZE_FACTORS``) and scored at the middle level against the posterior's best
+        poses with a small offset search; a parabola through the best score and its
+        neighbours gives the depth.
+        """
+        if self.filter.nodes.size == 0:
+            return None
+        tree = self.tree
+        nodes = self.filter.nodes[np.argsort(-self.filter.log_w, kind="stable")[:SIZE_NODES]]
+        parents = np.unique(tree.levels[2].parent[nodes])
+        scale = math.exp(self._log_scale)
+        grid = _grid(SIZE_OFFSET_RADIUS)
+        scores = []
+        for f in SIZE_FACTORS:
+            G = self._ground_at(self._depth * f, u_med)
+            if G is None:
+                return None
+            k = float(self.cam.world_to_camera(G)[2]) / self._z0
+            canon = self.canonical_mask(mask, G, k / scale)
+            lw = level_weights(pyramid(canon)[1], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1)
+            fw = FrameWeights((lw, lw, lw), self.dist_config)
+            scores.append(float(distances(fw, 1, tree.levels[1].runs, indices=parents, offsets=grid).min()))
+        scores = np.log(np.maximum(scores, 1e-9))
+        logf = np.log(SIZE_FACTORS)
+        i = int(np.argmin(scores))
+        best = logf[i]
+        if 0 < i < len(SIZE_FACTORS) - 1:
+            a, b, c = scores[i - 1:i + 2]
+            curve = a - 2 * b + c
+            if curve > 1e-9:
+                best += 0.5 * (a - c) / curve * (logf[i + 1] - logf[i])
+        return self._depth * math.exp(best)
 
     def _top_depth(self, mask: np.ndarray, top: int) -> float | None:
         """Camera depth of the subject's ground point from the silhouette's top row, or None.
@@ -468,7 +541,11 @@ class Tracker:
         self._top_height = scale * self._node_top_height(node, off) if self._head_on_top[pose_i] else None
         self._depth = self._prev_depth
         refined = self.ground_position(mask)
-        self._fill(res, pose_i, G if refined is None else refined[0], scale, off)
+        k = cfg.refine_limbs
+        near = np.concatenate([self.tree.levels[lv].rep[diag.nodes[lv][smallest(found[f"d{lv}"], k)]]
+                               for lv in (0, 2)]) if k > 0 else np.zeros(0, np.int64)
+        pose, joints = self._refine_limbs(fw, pose_i, off, np.unique(near))
+        self._fill(res, pose_i, pose, joints, G if refined is None else refined[0], scale, off)
         if self._choose_facing(res):
             n = self._plane_normal(res.root)
             self._contact_offset = self._contact_offset - 2.0 * (self._contact_offset @ n) * n
@@ -497,17 +574,61 @@ class Tracker:
         r = float(np.median(self._heights)) / self._model_height
         self._log_scale = float(np.clip(math.log(r), -0.5, 0.4))
 
-    def _unseen_bits(self, pose_i: int) -> int:
-        """Bitmask of the parts the silhouette of tree pose ``pose_i`` does not show (eq. 9).
+    def _unseen_bits(self, pose: np.ndarray) -> int:
+        """Bitmask of the parts the silhouette of canonical ``pose`` (78,) does not show (eq. 9).
 
         Rendered as the tree saw it; a part counts when it leaves no pixel on the outline
         (:func:`treemocap.render.outline_hidden_parts`): hidden behind the body or in front
         of it alike, the silhouette says nothing of where it is.
         """
-        labels = render_labels(self._body, self.tree.poses[pose_i][None].astype(np.float64), self.tree.camera)
+        labels = render_labels(self._body, pose[None], self.tree.camera)
         hidden = outline_hidden_parts(labels)[0]
         hidden[PARTS.index("torso")] = False  # the core: its edge is mostly where limbs join
         return int((hidden.astype(np.int64) << np.arange(len(PARTS))).sum())
+
+    def _refine_limbs(self, fw, pose_i: int, off: np.ndarray, cands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The chosen tree pose with limbs swapped in from other poses that fit the frame well.
+
+        Each limb (:data:`LIMBS`) of tree pose ``pose_i`` is tried with that limb's angles
+        from each of the poses ``cands`` (the bottom-level nodes nearest the frame), rendered at level
+        :data:`LIMB_LEVEL` in the canonical placement and scored against the frame at the
+        chosen offset. Every limb whose best swap lowers the distance by ``LIMB_GAIN`` takes
+        it; if the swaps together score worse than the best one alone, that one is kept.
+
+        Returns
+        -------
+        pose : (78,) float64 ndarray
+            Canonical placement, radians.
+        joints : (15, 3) float64 ndarray
+            Its contract joints, metres.
+        """
+        tree = self.tree
+        base = tree.poses[pose_i].astype(np.float64)
+        cands = cands[cands != pose_i]
+        if cands.size == 0:
+            return base, tree.joints[pose_i].astype(np.float64)
+        nc = cands.size
+        trials = np.repeat(base[None], 1 + len(LIMB_CHANNELS) * nc, axis=0)
+        for g, ch in enumerate(LIMB_CHANNELS):
+            trials[1 + g * nc:1 + (g + 1) * nc, ch] = tree.poses[cands][:, ch]
+        shift = np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64)[None]
+        d = distances(fw, LIMB_LEVEL, masks_to_runs(render_silhouettes(self._body, trials, self._limb_cam)),
+                      offsets=shift)[:, 0]
+        gains = []
+        best = base.copy()
+        for g, ch in enumerate(LIMB_CHANNELS):
+            j = int(np.argmin(d[1 + g * nc:1 + (g + 1) * nc]))
+            if d[1 + g * nc + j] < (1.0 - LIMB_GAIN) * d[0]:
+                best[ch] = trials[1 + g * nc + j, ch]
+                gains.append((d[1 + g * nc + j], 1 + g * nc + j))
+        if not gains:
+            return base, tree.joints[pose_i].astype(np.float64)
+        if len(gains) > 1:
+            together = distances(fw, LIMB_LEVEL, masks_to_runs(render_silhouettes(self._body, best[None], self._limb_cam)),
+                                 offsets=shift)[0, 0]
+            if together > min(gains)[0]:
+                best = trials[min(gains)[1]].copy()
+        return best, contract_joints(forward_kinematics(self._body.skeleton, best[None])[0])[0]
 
     def _plane_normal(self, root: np.ndarray) -> np.ndarray:
         """(3,) horizontal unit direction from the camera to ``root``."""
@@ -557,7 +678,9 @@ class Tracker:
         cy, sy = math.cos(dyaw), math.sin(dyaw)
         return np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]), dyaw
 
-    def _fill(self, res: FrameResult, pose_i: int, G: np.ndarray, scale: float, off: np.ndarray) -> None:
+    def _fill(self, res: FrameResult, pose_i: int, pose: np.ndarray, joints: np.ndarray, G: np.ndarray,
+              scale: float, off: np.ndarray) -> None:
+        """Place the canonical ``pose`` / ``joints`` (tree pose ``pose_i``, maybe refined) in the world."""
         from .mocap import heading, set_heading
 
         tree = self.tree
@@ -568,9 +691,8 @@ class Tracker:
         root_ground = G + np.array([dw[0], 0.0, dw[2]])
         lift = np.array([0.0, dw[1], 0.0])
         rot, dyaw = self._view_rotation(root_ground)
-        rel = tree.joints[pose_i].astype(np.float64) - anchor
-        joints = scale * (rel @ rot.T) + root_ground + lift
-        pose = tree.poses[pose_i].astype(np.float64).copy()
+        canonical = pose
+        joints = scale * ((joints - anchor) @ rot.T) + root_ground + lift
         pose = set_heading(pose[None], heading(pose[None]) + dyaw)[0]
         pose[:3] = scale * ((pose[:3] - anchor) @ rot.T) + root_ground + lift
         res.joints_3d = joints
@@ -579,7 +701,7 @@ class Tracker:
         res.pose = pose
         res.scale = scale
         bits = int(tree.occluded[pose_i])
-        self._occluded_bits = self._unseen_bits(pose_i)
+        self._occluded_bits = self._unseen_bits(canonical)
         hidden, _ = occluded_mask(bits)
         res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
 

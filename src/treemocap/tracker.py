@@ -283,6 +283,7 @@ class Tracker:
         self._body = get_body(tree.body_id)
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
+        self._limb_meshes = [_split_mesh(self._body, joints[0]) for joints in LIMBS.values()]
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)
             self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
@@ -608,12 +609,17 @@ class Tracker:
         if cands.size == 0:
             return base, tree.joints[pose_i].astype(np.float64)
         nc = cands.size
-        trials = np.repeat(base[None], 1 + len(LIMB_CHANNELS) * nc, axis=0)
-        for g, ch in enumerate(LIMB_CHANNELS):
-            trials[1 + g * nc:1 + (g + 1) * nc, ch] = tree.poses[cands][:, ch]
         shift = np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64)[None]
-        d = distances(fw, LIMB_LEVEL, masks_to_runs(render_silhouettes(self._body, trials, self._limb_cam)),
-                      offsets=shift)[:, 0]
+        trials = np.repeat(base[None], 1 + len(LIMB_CHANNELS) * nc, axis=0)
+        masks = np.empty((trials.shape[0],) + self.tree.levels[LIMB_LEVEL].runs.shape, bool)
+        for g, (ch, (rest, limb)) in enumerate(zip(LIMB_CHANNELS, self._limb_meshes)):
+            sl = slice(1 + g * nc, 1 + (g + 1) * nc)
+            trials[sl, ch] = tree.poses[cands][:, ch]
+            # the rest of the body does not move with the limb: render it once
+            masks[sl] = render_silhouettes(limb, trials[sl], self._limb_cam)
+            masks[sl] |= render_silhouettes(rest, base[None], self._limb_cam)
+        masks[0] = render_silhouettes(self._body, base[None], self._limb_cam)[0]
+        d = distances(fw, LIMB_LEVEL, masks_to_runs(masks), offsets=shift)[:, 0]
         gains = []
         best = base.copy()
         for g, ch in enumerate(LIMB_CHANNELS):
@@ -762,6 +768,22 @@ def standing_silhouette(body, cam: Camera) -> np.ndarray:
     pose[0], pose[2] = anchor[0], anchor[2]
     pose = put_on_floor(body, set_heading(pose[None], heading(pose[None]) + facing), per_frame=True)
     return render_silhouettes(body, pose, cam)[0]
+
+
+def _split_mesh(body, joint: str):
+    """``body`` as two meshes: the triangles that move with ``joint``'s angles and the rest."""
+    from dataclasses import replace
+
+    from .skeleton import INDEX, PARENTS
+
+    moves = np.zeros(len(PARENTS), bool)
+    moves[INDEX[joint]] = True
+    for j in range(len(PARENTS)):  # parents come before children
+        if PARENTS[j] >= 0 and moves[PARENTS[j]]:
+            moves[j] = True
+    sel = moves[body.vertex_joint[body.triangles]].any(axis=1)
+    return tuple(replace(body, triangles=body.triangles[m], triangle_part=body.triangle_part[m])
+                 for m in (~sel, sel))
 
 
 def fuse_depths(from_feet: float | None, from_top: float | None) -> float | None:

@@ -138,3 +138,42 @@ def test_scale_of_a_small_subject_is_measured(small_tree, shared_mocap):
     for i, m in enumerate(masks):
         r = tr.process_mask(m, i, i / 30)
     assert r.scale == pytest.approx(child.height_m / get_body("M04").height_m, rel=0.05)
+
+
+def test_split_mesh_renders_the_same_body():
+    """The limb refinement renders a limb apart from the rest: together they are the body."""
+    from treemocap.body import neutral_pose
+    from treemocap.tracker import LIMBS, _split_mesh
+
+    body = get_body("W06")
+    cam = default_camera(160, 120)
+    rng = np.random.default_rng(5)
+    p = np.repeat(neutral_pose(root_height_m=body.root_height_m)[None], 6, axis=0)
+    p[:, 3:] += rng.normal(0.0, 0.3, (6, 75))
+    whole = render_silhouettes(body, p, cam)
+    for joints in LIMBS.values():
+        rest, limb = _split_mesh(body, joints[0])
+        assert len(limb.triangles) and len(rest.triangles)
+        assert np.array_equal(whole, render_silhouettes(rest, p, cam) | render_silhouettes(limb, p, cam))
+        if joints[0] == "LeftShoulder":  # the rest does not move with the limb's angles
+            from treemocap.skeleton import angle_slice
+
+            moved = p.copy()
+            moved[:, angle_slice("LeftArm")] += 0.5
+            assert np.array_equal(render_silhouettes(rest, p, cam), render_silhouettes(rest, moved, cam))
+
+
+def test_limb_refinement_does_not_hurt_tracking(small_tree, shared_mocap):
+    body = get_body("M04")
+    cam, masks, truth, _ = _sequence(shared_mocap, body)
+    errs = {}
+    for k in (0, 8):
+        tr = Tracker(small_tree, cam, TrackerConfig(refine_limbs=k))
+        e = []
+        for i, m in enumerate(masks):
+            r = tr.process_mask(m, i, i / 30)
+            if r.joints_3d is not None:
+                rel = (r.joints_3d - r.joints_3d[0]) - (truth[i] - truth[i, 0])
+                e.append(np.linalg.norm(rel, axis=-1).mean())
+        errs[k] = float(np.mean(e))
+    assert errs[8] <= errs[0] + 0.005

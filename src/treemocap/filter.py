@@ -24,6 +24,8 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+#: Share of the previous posterior the transition prior sums over (the rest is negligible).
+PRIOR_MASS = 0.999
 #: log(0) stand-in that keeps arithmetic finite.
 _LOG_ZERO = -1e30
 
@@ -155,8 +157,12 @@ class TreeFilter:
             return uniform_logw
         sig = np.sqrt(joint_sigma ** 2 + self.tree.spread[level] ** 2)
         sig = np.repeat(sig, 3)
+        # the nodes that hold all but a negligible share of the posterior
+        order = np.argsort(-self.log_w, kind="stable")
+        mass = np.cumsum(np.exp(self.log_w[order]))
+        held = order[:int(np.searchsorted(mass, PRIOR_MASS)) + 1]
         trans = transition_logprior(self.tree.features[level][nodes],
-                                    self.tree.features[2][self.nodes], self.log_w, sig)
+                                    self.tree.features[2][self.nodes[held]], self.log_w[held], sig)
         trans = log_normalize(trans)
         return np.logaddexp(np.log1p(-cfg.uniform) + trans, np.log(cfg.uniform) + uniform_logw)
 

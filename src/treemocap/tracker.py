@@ -101,8 +101,9 @@ LIMBS: dict[str, tuple[str, ...]] = {
 LIMB_CHANNELS: tuple[np.ndarray, ...] = tuple(
     np.concatenate([np.arange(POSE_DIM)[angle_slice(j)] for j in joints]) for joints in LIMBS.values())
 LIMB_GAIN = 0.03
-#: Level (1 = 160x120) at which limb swaps are rendered and compared.
-LIMB_LEVEL = 1
+#: Level (0 = 80x60: coarse enough to see a limb's placement, not its outline's noise) at
+#: which limb swaps are rendered and compared.
+LIMB_LEVEL = 0
 #: Depth from size (feet cut off): factors of the last depth tried, the posterior's poses
 #: scored, and the offset search radius (middle-level pixels).
 SIZE_FACTORS = np.array([0.86, 0.93, 1.0, 1.07, 1.15])
@@ -170,7 +171,7 @@ class TrackerConfig:
     min_area: float = 0.004
     adapt_scale: bool = True
     refine_top: int = 96
-    refine_limbs: int = 8
+    refine_limbs: int = 12
     frontal_bias: float = 3.0
     initial_bias: float = 8.0
 

@@ -90,13 +90,14 @@ TOP_MIN_RISE_M = 0.15
 #: do, the feet's counts for this much.
 DEPTH_AGREEMENT_M = 0.25
 FEET_WEIGHT = 0.5
-#: Limbs the refinement swaps, by the joints whose angles move them; a swap must lower the
-#: silhouette distance by this fraction.
+#: Body parts the refinement swaps, by the joints whose angles move them (the spine carries
+#: the arms and head); a swap must lower the silhouette distance by this fraction.
 LIMBS: dict[str, tuple[str, ...]] = {
     "left arm": ("LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand"),
     "right arm": ("RightShoulder", "RightArm", "RightForeArm", "RightHand"),
     "left leg": ("LHipJoint", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"),
     "right leg": ("RHipJoint", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase"),
+    "spine": ("LowerBack", "Spine", "Spine1", "Neck", "Neck1", "Head"),
 }
 LIMB_CHANNELS: tuple[np.ndarray, ...] = tuple(
     np.concatenate([np.arange(POSE_DIM)[angle_slice(j)] for j in joints]) for joints in LIMBS.values())
@@ -589,12 +590,12 @@ class Tracker:
         return int((hidden.astype(np.int64) << np.arange(len(PARTS))).sum())
 
     def _refine_limbs(self, fw, pose_i: int, off: np.ndarray, cands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The chosen tree pose with limbs swapped in from other poses that fit the frame well.
+        """The chosen tree pose with body parts swapped in from other poses that fit the frame well.
 
-        Each limb (:data:`LIMBS`) of tree pose ``pose_i`` is tried with that limb's angles
+        Each part (:data:`LIMBS`) of tree pose ``pose_i`` is tried with that part's angles
         from each of the poses ``cands`` (the bottom-level nodes nearest the frame), rendered at level
         :data:`LIMB_LEVEL` in the canonical placement and scored against the frame at the
-        chosen offset. Every limb whose best swap lowers the distance by ``LIMB_GAIN`` takes
+        chosen offset. Every part whose best swap lowers the distance by ``LIMB_GAIN`` takes
         it; if the swaps together score worse than the best one alone, that one is kept.
 
         Returns

@@ -102,6 +102,8 @@ LIMBS: dict[str, tuple[str, ...]] = {
 LIMB_CHANNELS: tuple[np.ndarray, ...] = tuple(
     np.concatenate([np.arange(POSE_DIM)[angle_slice(j)] for j in joints]) for joints in LIMBS.values())
 LIMB_GAIN = 0.03
+#: A donor's part must differ from the chosen pose's by this much in some angle, radians.
+LIMB_MIN_CHANGE = math.radians(5.0)
 #: Level (0 = 80x60: coarse enough to see a limb's placement, not its outline's noise) at
 #: which limb swaps are rendered and compared.
 LIMB_LEVEL = 0
@@ -610,25 +612,34 @@ class Tracker:
         cands = cands[cands != pose_i]
         if cands.size == 0:
             return base, tree.joints[pose_i].astype(np.float64)
-        nc = cands.size
         shift = np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64)[None]
-        trials = np.repeat(base[None], 1 + len(LIMB_CHANNELS) * nc, axis=0)
-        masks = np.empty((trials.shape[0],) + self.tree.levels[LIMB_LEVEL].runs.shape, bool)
-        for g, (ch, (rest, limb)) in enumerate(zip(LIMB_CHANNELS, self._limb_meshes)):
-            sl = slice(1 + g * nc, 1 + (g + 1) * nc)
-            trials[sl, ch] = tree.poses[cands][:, ch]
-            # the rest of the body does not move with the limb: render it once
-            masks[sl] = render_silhouettes(limb, trials[sl], self._limb_cam)
-            masks[sl] |= render_silhouettes(rest, base[None], self._limb_cam)
-        masks[0] = render_silhouettes(self._body, base[None], self._limb_cam)[0]
-        d = distances(fw, LIMB_LEVEL, masks_to_runs(masks), offsets=shift)[:, 0]
+        donors = tree.poses[cands].astype(np.float64)
+        trials, masks, spans = [base[None]], [render_silhouettes(self._body, base[None], self._limb_cam)], []
+        for ch, (rest, limb) in zip(LIMB_CHANNELS, self._limb_meshes):
+            # donors whose part is posed as the chosen one's add nothing
+            new = np.abs(wrap_angles(donors[:, ch] - base[ch])).max(axis=1) > LIMB_MIN_CHANGE
+            start = sum(len(t) for t in trials)
+            spans.append((start, start + int(new.sum())))
+            if not new.any():
+                continue
+            t = np.repeat(base[None], int(new.sum()), axis=0)
+            t[:, ch] = donors[new][:, ch]
+            trials.append(t)
+            # the rest of the body does not move with the part: render it once
+            masks.append(render_silhouettes(limb, t, self._limb_cam) | render_silhouettes(rest, base[None], self._limb_cam))
+        trials = np.concatenate(trials)
+        if len(trials) == 1:
+            return base, tree.joints[pose_i].astype(np.float64)
+        d = distances(fw, LIMB_LEVEL, masks_to_runs(np.concatenate(masks)), offsets=shift)[:, 0]
         gains = []
         best = base.copy()
-        for g, ch in enumerate(LIMB_CHANNELS):
-            j = int(np.argmin(d[1 + g * nc:1 + (g + 1) * nc]))
-            if d[1 + g * nc + j] < (1.0 - LIMB_GAIN) * d[0]:
-                best[ch] = trials[1 + g * nc + j, ch]
-                gains.append((d[1 + g * nc + j], 1 + g * nc + j))
+        for ch, (a, b) in zip(LIMB_CHANNELS, spans):
+            if b == a:
+                continue
+            j = a + int(np.argmin(d[a:b]))
+            if d[j] < (1.0 - LIMB_GAIN) * d[0]:
+                best[ch] = trials[j, ch]
+                gains.append((d[j], j))
         if not gains:
             return base, tree.joints[pose_i].astype(np.float64)
         if len(gains) > 1:
@@ -784,8 +795,15 @@ def _split_mesh(body, joint: str):
         if PARENTS[j] >= 0 and moves[PARENTS[j]]:
             moves[j] = True
     sel = moves[body.vertex_joint[body.triangles]].any(axis=1)
-    return tuple(replace(body, triangles=body.triangles[m], triangle_part=body.triangle_part[m])
-                 for m in (~sel, sel))
+    meshes = []
+    for m in (~sel, sel):
+        tris = body.triangles[m]
+        used, inverse = np.unique(tris, return_inverse=True)  # only the vertices in use get posed
+        meshes.append(replace(body, vertices_local=body.vertices_local[used], vertex_joint=body.vertex_joint[used],
+                              normals_local=body.normals_local[used],
+                              triangles=inverse.reshape(tris.shape).astype(body.triangles.dtype),
+                              triangle_part=body.triangle_part[m]))
+    return tuple(meshes)
 
 
 def fuse_depths(from_feet: float | None, from_top: float | None) -> float | None:

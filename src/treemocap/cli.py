@@ -240,6 +240,9 @@ def track(
     fps: Optional[float] = typer.Option(None, "--fps", help="Frame rate of a frame folder (default 30)."),
     mocap: Optional[Path] = typer.Option(None, "--mocap", help="Mocap BVH folder for building the tree."),
     max_frames: Optional[int] = typer.Option(None, "--max-frames", help="Stop after this many frames."),
+    refine: Optional[int] = typer.Option(None, "--refine", min=0,
+                                         help="Nodes per level lending limbs to the chosen pose (default 12; "
+                                              "0: the tree's pose only, faster)."),
 ) -> None:
     """Track a person: write one POSES.jsonl line per frame (see the contract)."""
     from rich.table import Table
@@ -252,7 +255,8 @@ def track(
     job = TrackJob(input=input, out=out, background=background, background_frames=background_frames,
                    camera=camera, subject=subject, body=body, bvh=bvh, overlay=overlay, show=show,
                    silhouettes=silhouettes, fps=fps, mocap=mocap, max_frames=max_frames,
-                   tracker=TrackerConfig(distance=distance, dynamics=dynamics))
+                   tracker=TrackerConfig(distance=distance, dynamics=dynamics,
+                                         **({} if refine is None else {"refine_limbs": refine})))
     try:
         with _Bars() as bars:
             summary = run_track(job, progress=bars)

@@ -101,6 +101,19 @@ def test_bad_inputs_exit_2(scene, tmp_path, tiny_mocap):
                             "--out", str(tmp_path / "p.jsonl"), "--body", "X99"]).lower()
     assert "distance" in _fail(["track", str(scene.video), "--background", str(scene.background),
                                 *base, "--distance", "chamfer"])
+    assert "--refine" in _fail(["track", str(scene.video), "--background", str(scene.background),
+                                *base, "--refine", "-1"])
+
+
+def test_track_without_refinement(scene, tmp_path, tiny_mocap):
+    out = tmp_path / "p.jsonl"
+    res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
+                              "--camera", str(scene.path / "camera.json"), "--body", "M04", "--out", str(out),
+                              "--mocap", str(tiny_mocap), "--refine", "0", "--max-frames", "6"])
+    assert res.exit_code == 0, res.output
+    lines = [json.loads(l) for l in out.read_text().splitlines()]
+    assert [r["frame"] for r in lines] == list(range(6))
+    assert all(r["joints_3d"] for r in lines[1:])
 
 
 def test_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypatch):

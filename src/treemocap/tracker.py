@@ -83,9 +83,9 @@ MAX_SPEED_M_S = 2.5
 #: Depth from the top row: the top pixel's ray must climb at least this slope and the
 #: top point lie this far above or below the camera to tell distance.
 TOP_MIN_SLOPE = 0.03
+TOP_MIN_RISE_M = 0.15
 #: Only a pose whose wrists are this far below the head centre has the head on top.
 HANDS_BELOW_HEAD_M = 0.1
-TOP_MIN_RISE_M = 0.15
 #: Depth readings from the feet and from the top agree within this many metres; where they
 #: do, the feet's counts for this much.
 DEPTH_AGREEMENT_M = 0.25
@@ -155,10 +155,10 @@ class TrackerConfig:
     min_area : float
         Fewest foreground pixels, as a fraction of the 320x240 image, to count as a person.
     refine_limbs : int
-        After the tree search, each limb of the chosen pose may take the angles of the same
-        limb in one of the ``refine_limbs`` bottom-level poses nearest the frame, where that
-        explains the silhouette better (a raised arm and a stride the database never held
-        together); 0 reports the tree's pose as it is.
+        After the tree search, each limb (and the spine) of the chosen pose may take its
+        angles from one of the ``refine_limbs`` nodes nearest the frame at the top and at
+        the bottom level, where that explains the silhouette better (a raised arm and a
+        stride the database never held together); 0 reports the tree's pose as it is.
     frontal_bias : float
         Concentration of the uniform prior towards facing the camera (0 = uniform).
     initial_bias : float
@@ -582,9 +582,9 @@ class Tracker:
     def _unseen_bits(self, pose: np.ndarray) -> int:
         """Bitmask of the parts the silhouette of canonical ``pose`` (78,) does not show (eq. 9).
 
-        Rendered as the tree saw it; a part counts when it leaves no pixel on the outline
-        (:func:`treemocap.render.outline_hidden_parts`): hidden behind the body or in front
-        of it alike, the silhouette says nothing of where it is.
+        Rendered as the tree saw it; a part counts when little of its edge lies on the
+        outline (:func:`treemocap.render.outline_hidden_parts`): hidden behind the body or in
+        front of it alike, the silhouette says nothing of where it is.
         """
         labels = render_labels(self._body, pose[None], self.tree.camera)
         hidden = outline_hidden_parts(labels)[0]
@@ -595,7 +595,7 @@ class Tracker:
         """The chosen tree pose with body parts swapped in from other poses that fit the frame well.
 
         Each part (:data:`LIMBS`) of tree pose ``pose_i`` is tried with that part's angles
-        from each of the poses ``cands`` (the bottom-level nodes nearest the frame), rendered at level
+        from each of the poses ``cands`` (of the nodes nearest the frame), rendered at level
         :data:`LIMB_LEVEL` in the canonical placement and scored against the frame at the
         chosen offset. Every part whose best swap lowers the distance by ``LIMB_GAIN`` takes
         it; if the swaps together score worse than the best one alone, that one is kept.

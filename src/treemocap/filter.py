@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
+import numba
 import numpy as np
 
 #: Share of the previous posterior the transition prior sums over (the rest is negligible).
@@ -91,32 +92,57 @@ def log_normalize(logw: np.ndarray) -> np.ndarray:
     return logw - (m + np.log(np.exp(logw - m).sum()))
 
 
+@numba.njit(cache=True, fastmath=True)
+def _transition_kernel(features, nodes, prev_scaled, prev_logw, inv_sigma, out):  # pragma: no cover - numba
+    M, D = nodes.size, inv_sigma.size
+    K = prev_scaled.shape[0]
+    f = np.empty(D)
+    x = np.empty(K)
+    for a in range(M):
+        row = features[nodes[a]]
+        for d in range(D):
+            f[d] = row[d] * inv_sigma[d]
+        best = -np.inf
+        for k in range(K):
+            d2 = 0.0
+            for d in range(D):
+                e = f[d] - prev_scaled[k, d]
+                d2 += e * e
+            x[k] = prev_logw[k] - 0.5 * d2
+            best = max(best, x[k])
+        acc = 0.0
+        for k in range(K):
+            acc += np.exp(x[k] - best)
+        out[a] = best + np.log(acc)
+
+
 def transition_logprior(features: np.ndarray, prev_features: np.ndarray, prev_logw: np.ndarray,
-                        sigma: np.ndarray) -> np.ndarray:
+                        sigma: np.ndarray, nodes: np.ndarray | None = None) -> np.ndarray:
     """Log of ``sum_i w_i N(f_j; f_i, diag(sigma^2))`` up to a constant.
 
     Parameters
     ----------
-    features : (M, 3J) float ndarray
-        Candidate nodes.
+    features : (N, 3J) float ndarray
+        Node features.
     prev_features : (K, 3J) float ndarray
         Nodes of the previous posterior.
     prev_logw : (K,) float ndarray
         Their normalized log-weights.
     sigma : (3J,) float ndarray
         Per-coordinate standard deviation, metres.
+    nodes : (M,) int ndarray, optional
+        Rows of ``features`` that are candidates (default: all).
 
     Returns
     -------
     (M,) float64 ndarray
     """
-    a = (features / sigma).astype(np.float64)
-    b = (prev_features / sigma).astype(np.float64)
-    d2 = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
-    np.maximum(d2, 0.0, out=d2)
-    x = prev_logw[None, :] - 0.5 * d2
-    m = x.max(axis=1)
-    return m + np.log(np.exp(x - m[:, None]).sum(axis=1))
+    idx = np.arange(len(features), dtype=np.int64) if nodes is None else np.asarray(nodes, np.int64)
+    inv = 1.0 / np.asarray(sigma, np.float64)
+    out = np.empty(idx.size)
+    _transition_kernel(np.ascontiguousarray(features), idx, np.ascontiguousarray(prev_features * inv),
+                       np.asarray(prev_logw, np.float64), inv, out)
+    return out
 
 
 @dataclass
@@ -161,8 +187,8 @@ class TreeFilter:
         order = np.argsort(-self.log_w, kind="stable")
         mass = np.cumsum(np.exp(self.log_w[order]))
         held = order[:int(np.searchsorted(mass, PRIOR_MASS)) + 1]
-        trans = transition_logprior(self.tree.features[level][nodes],
-                                    self.tree.features[2][self.nodes[held]], self.log_w[held], sig)
+        trans = transition_logprior(self.tree.features[level], self.tree.features[2][self.nodes[held]],
+                                    self.log_w[held], sig, nodes)
         trans = log_normalize(trans)
         return np.logaddexp(np.log1p(-cfg.uniform) + trans, np.log(cfg.uniform) + uniform_logw)
 

@@ -822,19 +822,20 @@ def frame_weights(
 # --------------------------------------------------------------------------- distances
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _distances(prefix, constant, inv_area, margin, offsets, row, start, end, indices, shifts, out):  # pragma: no cover
     K = shifts.shape[0]
+    flat = prefix.ravel()
+    stride = prefix.shape[1]
     for a in range(indices.size):
         i = indices[a]
         lo, hi = offsets[i], offsets[i + 1]
         for k in range(K):
-            dx = shifts[k, 0] + margin
-            dy = shifts[k, 1] + margin
+            base = (shifts[k, 1] + margin) * stride + shifts[k, 0] + margin
             acc = 0.0
             for j in range(lo, hi):
-                pr = prefix[row[j] + dy]
-                acc += pr[end[j] + dx] - pr[start[j] + dx]
+                b = base + np.int64(row[j]) * stride
+                acc += flat[b + end[j]] - flat[b + start[j]]
             out[a, k] = (constant + acc) * inv_area
 
 

@@ -103,3 +103,13 @@ def test_widen_and_reset():
     assert w.sum() == pytest.approx(1.0) and 0.5 < w[0] < 0.9
     f.reset()
     assert f.best == -1
+
+
+def test_transition_logprior_of_selected_nodes_and_float32():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(9, 45)).astype(np.float32), rng.normal(size=(4, 45)).astype(np.float32)
+    w = log_normalize(rng.normal(size=4))
+    s = rng.uniform(0.5, 2, size=45)
+    nodes = np.array([7, 2, 2, 0])
+    full = transition_logprior(a.astype(np.float64), b.astype(np.float64), w, s)
+    assert np.allclose(transition_logprior(a, b, w, s, nodes), full[nodes], rtol=1e-5)

@@ -887,6 +887,46 @@ def distances(
     return out
 
 
+def mask_distances(weights: FrameWeights | LevelWeights, level: int | None, masks: np.ndarray,
+                   offset: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """:func:`distances` of model silhouettes given as masks, at one offset.
+
+    For a few small masks rendered on the fly this is cheaper than converting them to runs.
+
+    Parameters
+    ----------
+    weights : FrameWeights or LevelWeights
+        As for :func:`distances`.
+    level : int or None
+        As for :func:`distances`.
+    masks : (N, H, W) bool ndarray
+        Model silhouettes of the level's shape.
+    offset : (dx, dy)
+        Pixels the models move right and down, each at most ``max_offset``.
+
+    Returns
+    -------
+    (N,) float64 ndarray
+        Equal to ``distances(weights, level, masks_to_runs(masks), offsets=[offset])[:, 0]``
+        up to rounding.
+    """
+    lw = weights if isinstance(weights, LevelWeights) else weights.levels[level]
+    masks = np.asarray(masks)
+    if masks.ndim != 3 or masks.shape[1:] != lw.shape or masks.dtype != bool:
+        raise ValueError(f"masks must be a (N, {lw.shape[0]}, {lw.shape[1]}) bool array, got {masks.dtype} {masks.shape}")
+    dx, dy = (int(v) for v in offset)
+    m = lw.max_offset
+    if max(abs(dx), abs(dy)) > m:
+        raise ValueError(f"offsets must be at most {m} pixels, got {offset}")
+    h, w = lw.shape
+    # the padded per-pixel cost W (1 - 2 S) is the prefix table's row differences
+    cost = np.diff(lw.prefix, axis=1)[m + dy:m + dy + h, m + dx:m + dx + w]
+    n, px = len(masks), h * w
+    on = np.flatnonzero(masks)
+    acc = np.bincount(on // px, weights=cost.ravel()[on % px], minlength=n)
+    return (lw.constant + acc) / lw.window_area
+
+
 def distance_reference(
     obs_mask: np.ndarray, model_mask: np.ndarray, weight: np.ndarray, offset: tuple[int, int] = (0, 0)
 ) -> float:

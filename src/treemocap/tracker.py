@@ -28,7 +28,7 @@ from .body import PARTS, get_body
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_labels, render_silhouettes
-from .silhouette import (DistanceConfig, FrameWeights, distances, frame_weights, level_weights, masks_to_runs,
+from .silhouette import (DistanceConfig, FrameWeights, distances, frame_weights, level_weights, mask_distances,
                          pyramid, runs_bbox)
 from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
                        forward_kinematics, mirror_poses, wrap_angles)
@@ -325,7 +325,7 @@ class Tracker:
             g = self.cam.ground_point(foot)
             if np.all(np.isfinite(g)):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
-        u_med = float(np.median(np.nonzero(mask)[1]))
+        u_med = median_column(mask)
         from_top = self._top_depth(mask, rows[0]) if rows[0] > 1 else None
         if from_feet is None and self._depth is not None:
             # feet cut off (walking up to the camera): the silhouette's size tells
@@ -612,7 +612,7 @@ class Tracker:
         cands = cands[cands != pose_i]
         if cands.size == 0:
             return base, tree.joints[pose_i].astype(np.float64)
-        shift = np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64)[None]
+        shift = tuple(np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64))
         donors = tree.poses[cands].astype(np.float64)
         trials, masks, spans = [base[None]], [render_silhouettes(self._body, base[None], self._limb_cam)], []
         for ch, (rest, limb) in zip(LIMB_CHANNELS, self._limb_meshes):
@@ -630,7 +630,7 @@ class Tracker:
         trials = np.concatenate(trials)
         if len(trials) == 1:
             return base, tree.joints[pose_i].astype(np.float64)
-        d = distances(fw, LIMB_LEVEL, masks_to_runs(np.concatenate(masks)), offsets=shift)[:, 0]
+        d = mask_distances(fw, LIMB_LEVEL, np.concatenate(masks), shift)
         gains = []
         best = base.copy()
         for ch, (a, b) in zip(LIMB_CHANNELS, spans):
@@ -643,8 +643,8 @@ class Tracker:
         if not gains:
             return base, tree.joints[pose_i].astype(np.float64)
         if len(gains) > 1:
-            together = distances(fw, LIMB_LEVEL, masks_to_runs(render_silhouettes(self._body, best[None], self._limb_cam)),
-                                 offsets=shift)[0, 0]
+            together = mask_distances(fw, LIMB_LEVEL, render_silhouettes(self._body, best[None], self._limb_cam),
+                                      shift)[0]
             if together > min(gains)[0]:
                 best = trials[min(gains)[1]].copy()
         return best, contract_joints(forward_kinematics(self._body.skeleton, best[None])[0])[0]
@@ -768,6 +768,17 @@ class HeightGauge:
             return None
         h = float((c + ((g - c) @ n) / denom * d)[1])
         return h if 0.3 < h < 3.0 else None
+
+
+def median_column(mask: np.ndarray) -> float:
+    """Median column (pixels) of the True pixels of a non-empty (H, W) bool ``mask``.
+
+    Equal to ``np.median(np.nonzero(mask)[1])``, from the column counts.
+    """
+    c = np.cumsum(mask.sum(axis=0))
+    n = int(c[-1])
+    lo, hi = np.searchsorted(c, [(n - 1) // 2, n // 2], side="right")
+    return 0.5 * float(lo + hi)
 
 
 def standing_silhouette(body, cam: Camera) -> np.ndarray:

@@ -202,6 +202,24 @@ def test_distances_match_reference(seed, level, kind):
     np.testing.assert_allclose(fast, ref, rtol=1e-6, atol=1e-9)
 
 
+@FAST
+@given(seed=st.integers(0, 2**31), level=st.integers(0, 2), kind=st.sampled_from(sil.DISTANCE_KINDS))
+def test_mask_distances_match_reference(seed, level, kind):
+    shape = sil.LEVEL_SHAPES[level]
+    obs, *models = random_masks(seed, 4, shape)
+    models = np.stack(models)
+    margin = 3
+    lw = sil.level_weights(obs, config=sil.DistanceConfig(kind), max_offset=margin)
+    for off in ((0, 0), (-margin, margin), (2, -1)):
+        d = sil.mask_distances(lw, None, models, off)
+        ref = [sil.distance_reference(obs, m, lw.weight, off) for m in models]
+        np.testing.assert_allclose(d, ref, rtol=1e-6, atol=1e-9)
+    with pytest.raises(ValueError, match="at most"):
+        sil.mask_distances(lw, None, models, (margin + 1, 0))
+    with pytest.raises(ValueError, match="bool"):
+        sil.mask_distances(lw, None, models[0], (0, 0))
+
+
 def test_frame_weights_levels_and_errors():
     mask = random_masks(3, 1, (240, 320))[0]
     fw = sil.frame_weights(mask, config=sil.DistanceConfig("wxor"), max_offset=2)

@@ -1,12 +1,14 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from treemocap.body import get_body
 from treemocap.camera import Camera, default_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
-from treemocap.tracker import Tracker, TrackerConfig, estimate_height, occluded_mask
+from treemocap.tracker import Tracker, TrackerConfig, estimate_height, median_column, occluded_mask
 
 
 def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2)):
@@ -177,3 +179,11 @@ def test_limb_refinement_does_not_hurt_tracking(small_tree, shared_mocap):
                 e.append(np.linalg.norm(rel, axis=-1).mean())
         errs[k] = float(np.mean(e))
     assert errs[8] <= errs[0] + 0.005
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), p=st.floats(0.001, 0.9))
+def test_median_column_equals_numpy_median(seed, p):
+    mask = np.random.default_rng(seed).random((12, 17)) < p
+    mask[3, 5] = True
+    assert median_column(mask) == np.median(np.nonzero(mask)[1])

@@ -92,3 +92,17 @@ def test_load_tree(benchmark, small_tree, tmp_path):
     assert tree.n_poses == small_tree.n_poses
     benchmark.extra_info["megabytes"] = round(path.stat().st_size / 1e6, 2)
     _info(benchmark, small_tree)
+
+
+@pytest.mark.parametrize("held", [1, 5, 48])
+def test_transition_prior_top_level(benchmark, held):
+    """The filter's transition prior over a full tree's top level (7071 nodes, 45 features)."""
+    from treemocap.filter import log_normalize, transition_logprior
+
+    rng = np.random.default_rng(0)
+    features = rng.normal(size=(7071, 45)).astype(np.float32)
+    prev = rng.normal(size=(held, 45)).astype(np.float32)
+    logw = log_normalize(rng.normal(size=held))
+    sigma = rng.uniform(0.02, 0.2, size=45)
+    out = benchmark(transition_logprior, features, prev, logw, sigma)
+    assert out.shape == (7071,) and np.all(np.isfinite(out))

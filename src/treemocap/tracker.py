@@ -69,9 +69,12 @@ def _part_bits_to_joints() -> tuple[np.ndarray, np.ndarray]:
 
 _OWN, _MOVED = _part_bits_to_joints()
 
-#: Largest say, metres, of the pose's lowest point before/behind its root (beyond the tree's
-#: typical offset) in the depth estimate.
-CONTACT_DEPTH_M = 0.12
+#: Largest say, metres, of the chosen pose's own lowest point before/behind its root in the
+#: depth estimate, beyond that of a body standing at the tracked heading
+#: (:func:`contact_by_heading`, ``CONTACT_HEADINGS`` headings). Small: which pose a frontal
+#: silhouette shows tells little of where the toes are before the pelvis.
+CONTACT_DEPTH_M = 0.06
+CONTACT_HEADINGS = 16
 #: Usable frames over which the subject's size factor is measured before it is frozen.
 SCALE_FRAMES = 15
 #: Weight of a new depth measurement against the running estimate (subjects move smoothly),
@@ -294,15 +297,18 @@ class Tracker:
         view = self.cam.R[2].copy()
         view[1] = 0.0
         self._view = view / max(np.linalg.norm(view), 1e-9)  # horizontal viewing direction
-        # where the lowest pixel's ground point typically lies along it, from the root
-        self._typical_along = float(np.median((tree.contact - tree.poses[:, :3]) @ self._view))
+        # where the lowest pixel's ground point lies along it, from the root, for a body
+        # standing at each heading (0 = facing the camera): toes, side or heels
+        self._typical_along = contact_by_heading(self._body, tree.camera)
+        self._heading: float | None = None  # body front relative to facing the camera, radians
 
     # -- alignment ------------------------------------------------------------------
     def ground_position(self, mask: np.ndarray) -> tuple[np.ndarray, float] | None:
         """The subject's ground point ``G`` and the warp scale ``k`` (z / z0), or None.
 
         Depth comes from the lowest pixel (the body's lowest point on the ground) minus the
-        lowest point's offset from the root in the current pose estimate, and from the top
+        lowest point's offset from the root: that of a body standing at the tracked heading,
+        moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's; and from the top
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
         :func:`fuse_depths`; when neither end of the body is seen the last depth is kept.
         The lateral position is
@@ -314,7 +320,8 @@ class Tracker:
         # worst (a stride seen from the front); bound its say in the depth
         view = self._view
         along = float(offset @ view)
-        lo, hi = self._typical_along - CONTACT_DEPTH_M, self._typical_along + CONTACT_DEPTH_M
+        typical = self._typical_contact()
+        lo, hi = typical - CONTACT_DEPTH_M, typical + CONTACT_DEPTH_M
         offset = offset + (np.clip(along, lo, hi) - along) * view
         rows = np.flatnonzero(mask.any(axis=1))
         if rows.size == 0:
@@ -348,6 +355,14 @@ class Tracker:
             return None
         self._depth = float(self.cam.world_to_camera(G)[2])
         return G, self._depth / self._z0
+
+    def _typical_contact(self) -> float:
+        """:data:`contact_by_heading` at the tracked heading (facing the camera on a fresh track)."""
+        table = self._typical_along
+        x = (0.0 if self._heading is None else self._heading) / (2 * math.pi) * table.size % table.size
+        i = int(x)
+        f = x - i
+        return float((1.0 - f) * table[i] + f * table[(i + 1) % table.size])
 
     def _ground_at(self, depth: float, u: float) -> np.ndarray | None:
         """(3,) ground point at camera depth ``depth`` seen in image column ``u``, or None."""
@@ -503,7 +518,7 @@ class Tracker:
             self.filter.widen(2.0)
             if self._frames_lost > 3:
                 self.filter.reset()
-                self._facing = None
+                self._facing = self._heading = None
             return res
         self._frames_lost = 0
         if self.config.adapt_scale:
@@ -688,6 +703,8 @@ class Tracker:
             self._facing = predicted + step
             rate = np.clip(self._turn + step / self._dt, -MAX_TURN_RAD_S, MAX_TURN_RAD_S)
             self._turn = float((1.0 - TURN_GAIN) * self._turn + TURN_GAIN * rate)
+        c = self.cam.center
+        self._heading = float(wrap_angles(self._facing - math.atan2(c[0] - res.root[0], c[2] - res.root[2])))
         return twin
 
     def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
@@ -781,17 +798,59 @@ def median_column(mask: np.ndarray) -> float:
     return 0.5 * float(lo + hi)
 
 
-def standing_silhouette(body, cam: Camera) -> np.ndarray:
-    """(H, W) bool silhouette of ``body`` standing upright, arms down, at the canonical place."""
+def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0) -> np.ndarray:
+    """Silhouettes of ``body`` standing upright, arms down, at the canonical place.
+
+    Parameters
+    ----------
+    body : BodyModel
+    cam : Camera
+    turn : float or (N,) float ndarray
+        Heading relative to facing the camera, radians (positive turns about +y).
+
+    Returns
+    -------
+    (H, W) bool ndarray, or (N, H, W) for an array ``turn``.
+    """
     from .body import neutral_pose, put_on_floor
     from .mocap import heading, set_heading
     from .render import render_silhouettes
 
     anchor, facing = canonical_anchor(cam)
+    turns = np.atleast_1d(np.asarray(turn, np.float64))
     pose = neutral_pose(arm_down_deg=70.0)
     pose[0], pose[2] = anchor[0], anchor[2]
-    pose = put_on_floor(body, set_heading(pose[None], heading(pose[None]) + facing), per_frame=True)
-    return render_silhouettes(body, pose, cam)[0]
+    poses = np.repeat(pose[None], turns.size, axis=0)
+    poses = put_on_floor(body, set_heading(poses, heading(poses) + facing + turns), per_frame=True)
+    masks = render_silhouettes(body, poses, cam)
+    return masks if np.ndim(turn) else masks[0]
+
+
+def contact_by_heading(body, cam: Camera, n: int = CONTACT_HEADINGS) -> np.ndarray:
+    """Where the lowest pixel's ground point lies from the root of ``body`` standing upright.
+
+    Parameters
+    ----------
+    body : BodyModel
+    cam : Camera
+    n : int
+        Headings ``2 pi k / n`` from facing the camera.
+
+    Returns
+    -------
+    (n,) float64 ndarray
+        Metres along the camera's horizontal viewing direction (negative: nearer the camera),
+        at the canonical place: the toes' front facing the camera, a foot's side seen from
+        the side, the heels from behind, each with the ray's run down to the ground.
+    """
+    anchor, _ = canonical_anchor(cam)
+    view = cam.R[2].copy()
+    view[1] = 0.0
+    view /= max(float(np.linalg.norm(view)), 1e-9)
+    feet = foot_pixels(standing_silhouette(body, cam, 2 * np.pi * np.arange(n) / n))
+    ground = np.array([cam.ground_point(f) if np.all(np.isfinite(f)) else anchor for f in feet])
+    along = (ground - anchor) @ view
+    return np.where(np.isfinite(along), along, 0.0)
 
 
 def _split_mesh(body, joint: str):

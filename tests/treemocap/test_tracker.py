@@ -8,7 +8,8 @@ from treemocap.camera import Camera, default_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
-from treemocap.tracker import Tracker, TrackerConfig, estimate_height, median_column, occluded_mask
+from treemocap.tracker import (Tracker, TrackerConfig, contact_by_heading, estimate_height, median_column,
+                               occluded_mask)
 
 
 def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2)):
@@ -187,3 +188,13 @@ def test_median_column_equals_numpy_median(seed, p):
     mask = np.random.default_rng(seed).random((12, 17)) < p
     mask[3, 5] = True
     assert median_column(mask) == np.median(np.nonzero(mask)[1])
+
+
+def test_contact_by_heading_toes_side_and_heels():
+    cam = default_camera().scaled(320, 240)
+    along = contact_by_heading(get_body("M04"), cam, n=8)
+    front, side, back = along[0], along[2], along[4]
+    # facing the camera the toes reach nearest it; seen from behind, the heels barely do
+    assert front < side < back <= 0.02
+    assert front < -0.15
+    np.testing.assert_allclose(along[1:4], along[7:4:-1], atol=0.03)  # left and right turns alike

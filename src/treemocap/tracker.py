@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .body import PARTS, get_body
 from .camera import Camera
@@ -106,16 +105,6 @@ LIMBS: dict[str, tuple[str, ...]] = {
 LIMB_CHANNELS: tuple[np.ndarray, ...] = tuple(
     np.concatenate([np.arange(POSE_DIM)[angle_slice(j)] for j in joints]) for joints in LIMBS.values())
 LIMB_GAIN = 0.03
-#: Limb joints (contract names: the part's root, then the joints it carries) whose positions,
-#: heading-free, find the database poses with a limb posed near the last reported one.
-LIMB_FEATURES: dict[str, tuple[str, ...]] = {
-    "left arm": ("left_shoulder", "left_elbow", "left_wrist"),
-    "right arm": ("right_shoulder", "right_elbow", "right_wrist"),
-    "left leg": ("left_hip", "left_knee", "left_ankle"),
-    "right leg": ("right_hip", "right_knee", "right_ankle"),
-}
-#: Database poses per limb, nearest the last reported limb, that also lend it.
-LIMB_NEIGHBOURS = 16
 #: A donor's part must differ from the chosen pose's by this much in some angle, radians.
 LIMB_MIN_CHANGE = math.radians(5.0)
 #: Level (0 = 80x60: coarse enough to see a limb's placement, not its outline's noise) at
@@ -171,10 +160,8 @@ class TrackerConfig:
     refine_limbs : int
         After the tree search, each limb (and the spine) of the chosen pose may take its
         angles from one of the ``refine_limbs`` nodes nearest the frame at the top and at
-        the bottom level, or from the ``LIMB_NEIGHBOURS`` database poses whose limb is
-        posed nearest the last reported one, where that explains the silhouette better (a
-        raised arm and a stride the database never held together); 0 reports the tree's
-        pose as it is.
+        the bottom level, where that explains the silhouette better (a raised arm and a
+        stride the database never held together); 0 reports the tree's pose as it is.
     frontal_bias : float
         Concentration of the uniform prior towards facing the camera (0 = uniform).
     initial_bias : float
@@ -304,9 +291,6 @@ class Tracker:
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
         self._limb_meshes = [_split_mesh(self._body, joints[0]) for joints in LIMBS.values()]
-        self._limb_index = {part: cKDTree(limb_features(tree.joints, tree.poses, part))
-                            for part in LIMB_FEATURES} if LIMB_NEIGHBOURS > 0 and config.refine_limbs > 0 else {}
-        self._last_limbs: dict[str, np.ndarray] = {}  # part -> feature of the last reported limb
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)
             self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
@@ -535,7 +519,6 @@ class Tracker:
             if self._frames_lost > 3:
                 self.filter.reset()
                 self._facing = self._heading = None
-                self._last_limbs = {}
             return res
         self._frames_lost = 0
         if self.config.adapt_scale:
@@ -627,9 +610,7 @@ class Tracker:
         """The chosen tree pose with body parts swapped in from other poses that fit the frame well.
 
         Each part (:data:`LIMBS`) of tree pose ``pose_i`` is tried with that part's angles
-        from each of the poses ``cands`` (of the nodes nearest the frame) and, for a limb,
-        from the database poses with that limb nearest the last reported one (a limb moves
-        on smoothly where the rest of the body's node changes), rendered at level
+        from each of the poses ``cands`` (of the nodes nearest the frame), rendered at level
         :data:`LIMB_LEVEL` in the canonical placement and scored against the frame at the
         chosen offset. Every part whose best swap lowers the distance by ``LIMB_GAIN`` takes
         it; if the swaps together score worse than the best one alone, that one is kept.
@@ -649,19 +630,15 @@ class Tracker:
         shift = tuple(np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64))
         donors = tree.poses[cands].astype(np.float64)
         trials, masks, spans = [base[None]], [render_silhouettes(self._body, base[None], self._limb_cam)], []
-        for part, ch, (rest, limb) in zip(LIMBS, LIMB_CHANNELS, self._limb_meshes):
-            lend = donors
-            if part in self._last_limbs:
-                _, near = self._limb_index[part].query(self._last_limbs[part], k=LIMB_NEIGHBOURS)
-                lend = np.concatenate([donors, tree.poses[np.atleast_1d(near)].astype(np.float64)])
+        for ch, (rest, limb) in zip(LIMB_CHANNELS, self._limb_meshes):
             # donors whose part is posed as the chosen one's add nothing
-            new = np.abs(wrap_angles(lend[:, ch] - base[ch])).max(axis=1) > LIMB_MIN_CHANGE
+            new = np.abs(wrap_angles(donors[:, ch] - base[ch])).max(axis=1) > LIMB_MIN_CHANGE
             start = sum(len(t) for t in trials)
             spans.append((start, start + int(new.sum())))
             if not new.any():
                 continue
             t = np.repeat(base[None], int(new.sum()), axis=0)
-            t[:, ch] = lend[new][:, ch]
+            t[:, ch] = donors[new][:, ch]
             trials.append(t)
             # the rest of the body does not move with the part: render it once
             masks.append(render_silhouettes(limb, t, self._limb_cam) | render_silhouettes(rest, base[None], self._limb_cam))
@@ -751,7 +728,6 @@ class Tracker:
         lift = np.array([0.0, dw[1], 0.0])
         rot, dyaw = self._view_rotation(root_ground)
         canonical = pose
-        self._last_limbs = {part: limb_features(joints[None], pose[None], part)[0] for part in self._limb_index}
         joints = scale * ((joints - anchor) @ rot.T) + root_ground + lift
         pose = set_heading(pose[None], heading(pose[None]) + dyaw)[0]
         pose[:3] = scale * ((pose[:3] - anchor) @ rot.T) + root_ground + lift
@@ -809,35 +785,6 @@ class HeightGauge:
             return None
         h = float((c + ((g - c) @ n) / denom * d)[1])
         return h if 0.3 < h < 3.0 else None
-
-
-def limb_features(joints: np.ndarray, poses: np.ndarray, part: str) -> np.ndarray:
-    """A limb's pose as its joints relative to the part's root, with the body's heading removed.
-
-    Parameters
-    ----------
-    joints : (N, 15, 3) float ndarray
-        Contract joints, metres.
-    poses : (N, 78) float ndarray
-        The poses (for their heading).
-    part : str
-        A key of :data:`LIMB_FEATURES`.
-
-    Returns
-    -------
-    (N, 3 * (len(LIMB_FEATURES[part]) - 1)) float64 ndarray
-        Metres.
-    """
-    from .mocap import heading
-
-    idx = [CONTRACT_NAMES.index(n) for n in LIMB_FEATURES[part]]
-    j = np.asarray(joints, np.float64)
-    rel = j[:, idx[1:]] - j[:, idx[:1]]
-    a = -heading(np.asarray(poses, np.float64))
-    c, s = np.cos(a)[:, None], np.sin(a)[:, None]
-    x, y, z = rel[..., 0], rel[..., 1], rel[..., 2]
-    out = np.stack([c * x + s * z, y, -s * x + c * z], axis=-1)
-    return out.reshape(len(out), -1)
 
 
 def median_column(mask: np.ndarray) -> float:

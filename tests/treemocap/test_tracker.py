@@ -8,8 +8,8 @@ from treemocap.camera import Camera, default_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
-from treemocap.tracker import (Tracker, TrackerConfig, contact_by_heading, estimate_height, limb_features,
-                               median_column, occluded_mask)
+from treemocap.tracker import (Tracker, TrackerConfig, contact_by_heading, estimate_height, median_column,
+                               occluded_mask)
 
 
 def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2)):
@@ -198,21 +198,3 @@ def test_contact_by_heading_toes_side_and_heels():
     assert front < side < back <= 0.02
     assert front < -0.15
     np.testing.assert_allclose(along[1:4], along[7:4:-1], atol=0.03)  # left and right turns alike
-
-
-@settings(max_examples=25, deadline=None)
-@given(turn=st.floats(-np.pi, np.pi), seed=st.integers(0, 2**31))
-def test_limb_features_do_not_depend_on_heading(turn, seed):
-    from treemocap.mocap import rotate_heading
-
-    body = get_body("M04")
-    rng = np.random.default_rng(seed)
-    p = np.zeros((1, 78))
-    p[0, 6:] = rng.normal(0.0, 0.4, size=72)
-    p[0, 3:6] = rng.normal(0.0, 0.2, size=3)
-    q = rotate_heading(p, turn)
-    jp = contract_joints(forward_kinematics(body.skeleton, p)[0])
-    jq = contract_joints(forward_kinematics(body.skeleton, q)[0])
-    for part in ("left arm", "right leg"):
-        np.testing.assert_allclose(limb_features(jq, q, part), limb_features(jp, p, part), atol=1e-9)
-    assert limb_features(jp, p, "left arm").shape == (1, 6)

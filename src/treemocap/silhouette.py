@@ -839,6 +839,23 @@ def _distances(prefix, constant, inv_area, margin, offsets, row, start, end, ind
             out[a, k] = (constant + acc) * inv_area
 
 
+@numba.njit(cache=True, fastmath=True)
+def _distances_each(prefix, constant, inv_area, margin, offsets, row, start, end, indices, shifts, out):  # pragma: no cover
+    K = shifts.shape[1]
+    flat = prefix.ravel()
+    stride = prefix.shape[1]
+    for a in range(indices.size):
+        i = indices[a]
+        lo, hi = offsets[i], offsets[i + 1]
+        for k in range(K):
+            base = (shifts[a, k, 1] + margin) * stride + shifts[a, k, 0] + margin
+            acc = 0.0
+            for j in range(lo, hi):
+                b = base + np.int64(row[j]) * stride
+                acc += flat[b + end[j]] - flat[b + start[j]]
+            out[a, k] = (constant + acc) * inv_area
+
+
 def distances(
     weights: FrameWeights | LevelWeights,
     level: int | None,
@@ -881,6 +898,45 @@ def distances(
     shifts = np.ascontiguousarray(shifts, dtype=np.int64)
     out = np.empty((idx.size, shifts.shape[0]), np.float32)
     _distances(
+        lw.prefix, lw.constant, 1.0 / lw.window_area, lw.max_offset,
+        runs.offsets, runs.row, runs.start, runs.end, idx, shifts, out,
+    )
+    return out
+
+
+def distances_each(
+    weights: FrameWeights | LevelWeights, level: int | None, runs: Runs, indices: np.ndarray, offsets: np.ndarray
+) -> np.ndarray:
+    """:func:`distances` with offsets of their own for each silhouette.
+
+    Parameters
+    ----------
+    weights, level, runs
+        As for :func:`distances`.
+    indices : (M,) int array-like
+        Which silhouettes of ``runs`` to evaluate.
+    offsets : (M, K, 2) int array-like
+        ``(dx, dy)`` pixels per silhouette and trial, each at most ``max_offset``.
+
+    Returns
+    -------
+    (M, K) float32 ndarray
+        ``distances(weights, level, runs, indices=[i], offsets=offsets[a])`` in row ``a``.
+    """
+    lw = weights if isinstance(weights, LevelWeights) else weights.levels[level]
+    if runs.shape != lw.shape:
+        raise ValueError(f"runs have shape {runs.shape} but the level has shape {lw.shape}")
+    idx = _check_indices(indices, len(runs))
+    shifts = np.asarray(offsets)
+    if shifts.ndim != 3 or shifts.shape[0] != idx.size or shifts.shape[2] != 2 \
+            or not np.issubdtype(shifts.dtype, np.integer):
+        raise ValueError(f"offsets must be a ({idx.size}, K, 2) integer array of (dx, dy), "
+                         f"got {shifts.dtype} {shifts.shape}")
+    if shifts.size and np.abs(shifts).max() > lw.max_offset:
+        raise ValueError(f"offsets must be at most {lw.max_offset} pixels, got {np.abs(shifts).max()}")
+    shifts = np.ascontiguousarray(shifts, dtype=np.int64)
+    out = np.empty(shifts.shape[:2], np.float32)
+    _distances_each(
         lw.prefix, lw.constant, 1.0 / lw.window_area, lw.max_offset,
         runs.offsets, runs.row, runs.start, runs.end, idx, shifts, out,
     )

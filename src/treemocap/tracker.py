@@ -28,8 +28,8 @@ from .body import PARTS, get_body
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_labels, render_silhouettes
-from .silhouette import (DistanceConfig, FrameWeights, distances, frame_weights, level_weights, mask_distances,
-                         pyramid, runs_bbox)
+from .silhouette import (DistanceConfig, FrameWeights, distances, distances_each, frame_weights, level_weights,
+                         mask_distances, pyramid, runs_bbox)
 from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
                        forward_kinematics, mirror_poses, wrap_angles)
 from .tree import TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels
@@ -475,21 +475,17 @@ class Tracker:
                 dmin[sel] = d[np.arange(sel.size), k]
                 off[sel] = grids[0][k]
             else:
+                # each node's offsets: around twice its parent's best
                 prev_nodes, prev_off = found[level - 1]
-                lookup = dict(zip(prev_nodes.tolist(), range(prev_nodes.size)))
                 parents = tree.levels[level].parent[nodes]
-                dmin = np.empty(nodes.size, np.float32)
-                off = np.empty((nodes.size, 2), np.int64)
-                order = np.argsort(parents, kind="stable")
-                ps = parents[order]
-                cuts = np.flatnonzero(np.diff(ps)) + 1
-                for sel in np.split(order, cuts):
-                    centre = 2 * prev_off[lookup[int(parents[sel[0]])]]
-                    g = np.clip(grids[level] + centre, -self.max_offset, self.max_offset)
-                    d = distances(fw, level, runs, indices=nodes[sel], offsets=g)
-                    k = np.argmin(d, axis=1)
-                    dmin[sel] = d[np.arange(sel.size), k]
-                    off[sel] = g[k]
+                by = np.argsort(prev_nodes)
+                centre = 2 * prev_off[by[np.searchsorted(prev_nodes, parents, sorter=by)]]
+                g = np.clip(grids[level][None] + centre[:, None], -self.max_offset, self.max_offset)
+                d = distances_each(fw, level, runs, nodes, g)
+                k = np.argmin(d, axis=1)
+                rows = np.arange(nodes.size)
+                dmin = d[rows, k]
+                off = g[rows, k]
             found[level] = (nodes, off)
             found[f"d{level}"] = dmin
             sigma = max(cfg.sigma_rel * float(dmin.min()), 1e-6)

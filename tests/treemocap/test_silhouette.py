@@ -234,3 +234,19 @@ def test_frame_weights_levels_and_errors():
         sil.distances(fw, 0, coarse, indices=[1])
     with pytest.raises(ValueError, match=r"\(K, 2\)"):
         sil.distances(fw, 0, coarse, offsets=[1, 2])
+
+
+def test_distances_each_equals_distances_per_silhouette():
+    obs, *models = random_masks(7, 5, sil.LEVEL_SHAPES[1])
+    runs = sil.masks_to_runs(np.stack(models))
+    lw = sil.level_weights(obs, max_offset=4)
+    rng = np.random.default_rng(0)
+    idx = np.array([3, 0, 0, 2])
+    offs = rng.integers(-4, 5, size=(4, 6, 2))
+    each = sil.distances_each(lw, None, runs, idx, offs)
+    for a, i in enumerate(idx):
+        np.testing.assert_array_equal(each[a], sil.distances(lw, None, runs, indices=[i], offsets=offs[a])[0])
+    with pytest.raises(ValueError, match=r"\(4, K, 2\)"):
+        sil.distances_each(lw, None, runs, idx, offs[:2])
+    with pytest.raises(ValueError, match="at most 4"):
+        sil.distances_each(lw, None, runs, idx, offs * 2)

@@ -290,6 +290,7 @@ class Tracker:
         self._body = get_body(tree.body_id)
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
+        self._hidden_cam = tree.camera.scaled(*tree.levels[1].runs.shape[::-1])
         self._limb_meshes = [_split_mesh(self._body, joints[0]) for joints in LIMBS.values()]
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)
@@ -593,11 +594,13 @@ class Tracker:
     def _unseen_bits(self, pose: np.ndarray) -> int:
         """Bitmask of the parts the silhouette of canonical ``pose`` (78,) does not show (eq. 9).
 
-        Rendered as the tree saw it; a part counts when little of its edge lies on the
-        outline (:func:`treemocap.render.outline_hidden_parts`): hidden behind the body or in
-        front of it alike, the silhouette says nothing of where it is.
+        Rendered as the tree's middle level sees it (160x120: fine enough for a part's
+        outline, at a quarter of the bottom level's pixels); a part counts when little of
+        its edge lies on the outline (:func:`treemocap.render.outline_hidden_parts`):
+        hidden behind the body or in front of it alike, the silhouette says nothing of
+        where it is.
         """
-        labels = render_labels(self._body, pose[None], self.tree.camera)
+        labels = render_labels(self._body, pose[None], self._hidden_cam)
         hidden = outline_hidden_parts(labels)[0]
         hidden[PARTS.index("torso")] = False  # the core: its edge is mostly where limbs join
         return int((hidden.astype(np.int64) << np.arange(len(PARTS))).sum())

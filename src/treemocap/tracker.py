@@ -32,7 +32,7 @@ from .silhouette import (DistanceConfig, FrameWeights, distances, distances_each
                          mask_distances, pyramid, runs_bbox)
 from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
                        forward_kinematics, mirror_poses, wrap_angles)
-from .tree import TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels
+from .tree import MOTION_SIGMA_FPS, TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels
 
 log = logging.getLogger(__name__)
 
@@ -538,7 +538,8 @@ class Tracker:
         found: dict = {}
         lik = self._likelihood(fw, found)
         cfg = self.config
-        base = self.tree.motion_sigma.astype(np.float64) * cfg.filter.motion_scale
+        # a joint moves about as far as the time between frames lets it
+        base = self.tree.motion_sigma.astype(np.float64) * (cfg.filter.motion_scale * self._dt * MOTION_SIGMA_FPS)
         if cfg.dynamics == "occlusion":
             _, inflate = occluded_mask(self._occluded_bits)
             sig = occlusion_sigma(base, inflate, cfg.filter.occlusion_factor)

@@ -434,6 +434,10 @@ def _render_all(body, poses: np.ndarray, camera: Camera, progress: Progress | No
     return [concatenate_runs(r) for r in runs], occluded, feet
 
 
+#: Frame rate at which ``PoseTree.motion_sigma`` is measured.
+MOTION_SIGMA_FPS = 30.0
+
+
 def _motion_sigma(mocap_dir: Path | None) -> np.ndarray:
     """Per contract joint std of root-relative 30 fps frame-to-frame motion, metres."""
     from .bvh import bvh_skeleton, bvh_to_poses, read_bvh

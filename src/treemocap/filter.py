@@ -51,7 +51,8 @@ class FilterConfig:
     log_ratio : float
         A node is expanded only if its log-posterior is within this of the best.
     motion_scale : float
-        Multiplies the learned per-joint motion standard deviation (frame-rate scaling).
+        Multiplies the learned per-joint motion standard deviation (the tracker also scales
+        it by the time between frames).
     """
 
     sigma: float = 0.05

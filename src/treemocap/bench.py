@@ -800,15 +800,21 @@ def _fig4_rows(result: BenchResult) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def _frames(n: float) -> str:
+    return "never" if n == float("inf") else f"{n:.0f} frame" + ("" if n == 1 else "s")
+
+
 def _targets(result: BenchResult) -> list[str]:
     out = []
     for r in result.scenes:
         if r.metrics.recovery_frames is not None:
             ok = r.metrics.recovery_frames <= 5
             rec = r.metrics.recovery_frames
-            out.append(f"recovery after the forced loss in `{r.scene.name}`: "
-                       f"{'never' if rec == float('inf') else f'{rec:.0f} frame' + ('' if rec == 1 else 's')} "
-                       f"(target: under {ev.RECOVERED_M * 1e3:.0f} mm within 5 frames: {'met' if ok else 'not met'})")
+            relock = r.metrics.relock_frames
+            back = "" if relock is None else f"; back to the error before the loss after {_frames(relock)}"
+            out.append(f"recovery after the forced loss in `{r.scene.name}`: {_frames(rec)} "
+                       f"(target: under {ev.RECOVERED_M * 1e3:.0f} mm within 5 frames: {'met' if ok else 'not met'})"
+                       + back)
         if r.scene.motion == "turn_around":
             out.append(f"front/back right on `{r.scene.name}`: {_f(100 * r.metrics.front_back_ok)}% of frames")
     return out

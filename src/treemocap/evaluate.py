@@ -83,6 +83,7 @@ class Metrics:
     lost: float  # fraction of frames with error > LOST_M (or no estimate)
     front_back_ok: float  # fraction of frames whose facing is within 90 degrees of the truth
     recovery_frames: float | None  # frames after the last hidden frame until error < RECOVERED_M
+    relock_frames: float | None = None  # ... until error is back to the median before the loss
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -120,16 +121,24 @@ def evaluate(pred3: np.ndarray, truth3: np.ndarray, *, pred2: np.ndarray | None 
     pck = (joint_err[both] <= PCK_FRACTION * head[both, None]).mean() if both.any() else float("nan")
     lost = (~has_pred[has_truth] | (err[has_truth] > LOST_M)).mean() if n else float("nan")
     fb = ((facing(pred3[both]) * facing(truth3[both])).sum(-1) > 0).mean() if both.any() else float("nan")
-    rec = None
+    rec = relock = None
     if hidden is not None and hidden.any():
         last = int(np.flatnonzero(hidden)[-1])
         after = np.flatnonzero(has_truth & (np.arange(len(err)) > last))
-        ok = [f for f in after if has_pred[f] and err[f] < RECOVERED_M]
-        rec = float(ok[0] - last) if ok else float("inf")
+        rec = _frames_until(err, has_pred, after, last, RECOVERED_M)
+        before = both & (np.arange(len(err)) < int(np.flatnonzero(hidden)[0]))
+        if before.any():
+            relock = _frames_until(err, has_pred, after, last, max(RECOVERED_M, float(np.median(err[before]))))
     return Metrics(n, float(both.sum() / max(n, 1)), float(np.nanmean(err[both]) * 1e3) if both.any() else float("nan"),
                    float(np.mean(pa) * 1e3) if pa else float("nan"),
                    float(np.nanmedian(err[both]) * 1e3) if both.any() else float("nan"),
-                   float(e2), float(pck), float(lost), float(fb), rec)
+                   float(e2), float(pck), float(lost), float(fb), rec, relock)
+
+
+def _frames_until(err: np.ndarray, has_pred: np.ndarray, after: np.ndarray, last: int, level: float) -> float:
+    """Frames after frame ``last`` until the first of ``after`` with an error under ``level`` (inf: never)."""
+    ok = [f for f in after if has_pred[f] and err[f] < level]
+    return float(ok[0] - last) if ok else float("inf")
 
 
 def evaluate_scene(scene, poses_jsonl: str | Path) -> Metrics:

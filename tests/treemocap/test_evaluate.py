@@ -1,0 +1,52 @@
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from treemocap import evaluate as ev
+from treemocap.body import get_body, neutral_pose
+from treemocap.skeleton import contract_joints, forward_kinematics
+
+
+def _standing(n: int) -> np.ndarray:
+    """(n, 15, 3) contract joints of body M04 standing, metres."""
+    p = neutral_pose(root_height_m=1.0)[None]
+    return np.repeat(contract_joints(forward_kinematics(get_body("M04").skeleton, p)[0]), n, axis=0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(angle=st.floats(-np.pi, np.pi), scale=st.floats(0.5, 2.0), seed=st.integers(0, 2**31))
+def test_procrustes_undoes_a_similarity(angle, scale, seed):
+    truth = _standing(1)[0]
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    pred = scale * truth @ R.T + np.random.default_rng(seed).normal(size=3)
+    np.testing.assert_allclose(ev.procrustes_align(pred, truth), truth, atol=1e-9)
+
+
+def test_errors_lost_and_recovery_of_a_known_sequence():
+    truth = _standing(20)
+    pred = truth.copy()
+    pred[:5] += [0.12, 0.0, 0.0]  # 120 mm before the loss
+    hidden = np.zeros(20, bool)
+    hidden[5:8] = True
+    pred[5:8] = np.nan
+    pred[8:10] += [0.3, 0.0, 0.0]  # lost for two frames after it
+    pred[10:12] += [0.11, 0.0, 0.0]  # back to the level before the loss
+    m = ev.evaluate(pred, truth, hidden=hidden)
+    assert m.frames == 20 and np.isclose(m.found, 17 / 20)
+    assert np.isclose(m.mpjpe_mm, (5 * 120 + 2 * 300 + 2 * 110) / 17)
+    assert np.isclose(m.pa_mpjpe_mm, 0.0, atol=1e-6)  # a pure shift
+    assert np.isclose(m.lost, (3 + 2) / 20)
+    assert m.recovery_frames == 5  # frame 12 is the first under 100 mm
+    assert m.relock_frames == 3  # frame 10 is back to the 120 mm median before the loss
+    assert m.front_back_ok == 1.0
+
+
+def test_recovery_is_none_without_a_loss_and_inf_when_never():
+    truth = _standing(6)
+    assert ev.evaluate(truth, truth).recovery_frames is None
+    hidden = np.array([0, 1, 0, 0, 0, 0], bool)
+    pred = truth + [0.5, 0.0, 0.0]
+    pred[0] = truth[0]
+    m = ev.evaluate(pred, truth, hidden=hidden)
+    assert m.recovery_frames == float("inf") and m.relock_frames == float("inf")

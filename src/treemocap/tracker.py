@@ -77,6 +77,12 @@ CONTACT_DEPTH_M = 0.06
 CONTACT_HEADINGS = 16
 #: Usable frames over which the subject's size factor is measured before it is frozen.
 SCALE_FRAMES = 15
+#: Frames with a hand above the head (:func:`head_on_top`) do not count for the size,
+#: unless no other frame came in this many.
+SCALE_WAIT_FRAMES = 90
+HEAD_DEPTH_M = 0.12
+HAND_SPAN_M = 0.14
+HEAD_OFFSET_M = 0.12
 #: Weight of a new depth measurement against the running estimate (subjects move smoothly),
 #: nearer and further than it.
 DEPTH_SMOOTHING = 0.4
@@ -286,7 +292,8 @@ class Tracker:
         self._turn = 0.0  # its rate, radians per second
         self._frames_lost = 0
         self._log_scale = 0.0  # log of subject size / model size
-        self._heights: list[float] = []
+        self._heights: list[float] = []  # standing heights of frames with the head on top
+        self._seen_heights: list[float] = []  # of every measurable frame
         self._body = get_body(tree.body_id)
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
@@ -579,17 +586,23 @@ class Tracker:
         """Measure the subject's size relative to the model from silhouette heights.
 
         The median of :class:`HeightGauge` over the first ``SCALE_FRAMES`` measurable frames
-        of a session (people start upright) against the model's own standing silhouette,
-        then frozen: a person does not change size, and a fixed factor keeps the BVH
-        skeleton exact.
+        of a session that show the head on top (:func:`head_on_top`; people start upright)
+        against the model's own standing silhouette, then frozen: a person does not change
+        size, and a fixed factor keeps the BVH skeleton exact. Until such a frame comes,
+        every measurable frame counts; after ``SCALE_WAIT_FRAMES`` of them, all do.
         """
         if len(self._heights) >= SCALE_FRAMES or self._model_height is None:
             return
         h = self._gauge(mask)
         if h is None:
             return
-        self._heights.append(h)
-        r = float(np.median(self._heights)) / self._model_height
+        self._seen_heights.append(h)
+        if self._depth is None or head_on_top(mask, self._depth / self.cam.fx) \
+                or len(self._seen_heights) > SCALE_WAIT_FRAMES:
+            self._heights.append(h)
+        # until a frame shows the head on top (hands down), every frame says something
+        heights = self._heights or self._seen_heights
+        r = float(np.median(heights)) / self._model_height
         self._log_scale = float(np.clip(math.log(r), -0.5, 0.4))
 
     def _unseen_bits(self, pose: np.ndarray) -> int:
@@ -785,6 +798,35 @@ class HeightGauge:
             return None
         h = float((c + ((g - c) @ n) / denom * d)[1])
         return h if 0.3 < h < 3.0 else None
+
+
+def head_on_top(mask: np.ndarray, metres_per_px: float) -> bool:
+    """Whether the top of a silhouette may be a head, not a hand raised over it.
+
+    Parameters
+    ----------
+    mask : (H, W) bool ndarray
+        A non-empty silhouette.
+    metres_per_px : float
+        Size of a pixel at the subject's distance.
+
+    Returns
+    -------
+    bool
+        False when the top ``HEAD_DEPTH_M`` of the silhouette falls apart into separate
+        pieces (both hands up) or is one piece at most ``HAND_SPAN_M`` wide more than
+        ``HEAD_OFFSET_M`` from the silhouette's median column (one hand up); True otherwise
+        (a body bent over shows its back or head on top, wide or off-centre).
+    """
+    rows = np.flatnonzero(mask.any(axis=1))
+    n = max(1, int(round(HEAD_DEPTH_M / metres_per_px)))
+    cols = mask[rows[0]:rows[0] + n].any(axis=0)
+    on = np.flatnonzero(cols)
+    if np.any(np.diff(on) > 1):
+        return False
+    span = (on[-1] - on[0] + 1) * metres_per_px
+    offset = abs(0.5 * (on[0] + on[-1]) - median_column(mask)) * metres_per_px
+    return bool(span > HAND_SPAN_M or offset <= HEAD_OFFSET_M)
 
 
 def median_column(mask: np.ndarray) -> float:

@@ -198,3 +198,35 @@ def test_contact_by_heading_toes_side_and_heels():
     assert front < side < back <= 0.02
     assert front < -0.15
     np.testing.assert_allclose(along[1:4], along[7:4:-1], atol=0.03)  # left and right turns alike
+
+
+def _arms_up_then_down(body, up: int, down: int, side: str = "r") -> np.ndarray:
+    """Silhouettes (320x240, default camera) of ``body`` with an arm raised over the head,
+    then standing with the arms down."""
+    from treemocap.motions import DOFS, dofs_to_poses
+
+    dofs = np.zeros((up + down, len(DOFS)))
+    dofs[:up, DOFS.index(f"{side}_side")] = 170.0
+    return render_silhouettes(body, dofs_to_poses(body.skeleton, dofs), default_camera().scaled(320, 240))
+
+
+def test_head_on_top_tells_a_raised_hand():
+    from treemocap.tracker import head_on_top
+
+    body = get_body("W06")
+    cam = default_camera().scaled(320, 240)
+    px = 3.0 / cam.fx  # metres per pixel at the subject's 3 m
+    for side in ("r", "l"):
+        masks = _arms_up_then_down(body, 1, 1, side)
+        assert not head_on_top(masks[0], px) and head_on_top(masks[1], px)
+
+
+def test_size_is_measured_on_frames_with_the_hands_down(small_tree, shared_mocap):
+    """A subject who starts with a hand over the head is not measured as tall as the hand."""
+    body = get_body("W06")
+    masks = _arms_up_then_down(body, 12, 6)
+    tr = Tracker(small_tree, default_camera())
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+    assert r.scale == pytest.approx(body.height_m / get_body("M04").height_m, rel=0.04)
+    assert len(tr._seen_heights) > len(tr._heights) > 0

@@ -824,23 +824,7 @@ def frame_weights(
 
 @numba.njit(cache=True, fastmath=True)
 def _distances(prefix, constant, inv_area, margin, offsets, row, start, end, indices, shifts, out):  # pragma: no cover
-    K = shifts.shape[0]
-    flat = prefix.ravel()
-    stride = prefix.shape[1]
-    for a in range(indices.size):
-        i = indices[a]
-        lo, hi = offsets[i], offsets[i + 1]
-        for k in range(K):
-            base = (shifts[k, 1] + margin) * stride + shifts[k, 0] + margin
-            acc = 0.0
-            for j in range(lo, hi):
-                b = base + np.int64(row[j]) * stride
-                acc += flat[b + end[j]] - flat[b + start[j]]
-            out[a, k] = (constant + acc) * inv_area
-
-
-@numba.njit(cache=True, fastmath=True)
-def _distances_each(prefix, constant, inv_area, margin, offsets, row, start, end, indices, shifts, out):  # pragma: no cover
+    # shifts: (M, K, 2), each silhouette's own offsets
     K = shifts.shape[1]
     flat = prefix.ravel()
     stride = prefix.shape[1]
@@ -895,8 +879,8 @@ def distances(
         raise ValueError(f"offsets must be a (K, 2) integer array of (dx, dy), got {shifts.dtype} {shifts.shape}")
     if shifts.size and np.abs(shifts).max() > lw.max_offset:
         raise ValueError(f"offsets must be at most {lw.max_offset} pixels, got {np.abs(shifts).max()}")
-    shifts = np.ascontiguousarray(shifts, dtype=np.int64)
-    out = np.empty((idx.size, shifts.shape[0]), np.float32)
+    shifts = np.ascontiguousarray(np.broadcast_to(shifts.astype(np.int64), (idx.size,) + shifts.shape))
+    out = np.empty(shifts.shape[:2], np.float32)
     _distances(
         lw.prefix, lw.constant, 1.0 / lw.window_area, lw.max_offset,
         runs.offsets, runs.row, runs.start, runs.end, idx, shifts, out,
@@ -936,7 +920,7 @@ def distances_each(
         raise ValueError(f"offsets must be at most {lw.max_offset} pixels, got {np.abs(shifts).max()}")
     shifts = np.ascontiguousarray(shifts, dtype=np.int64)
     out = np.empty(shifts.shape[:2], np.float32)
-    _distances_each(
+    _distances(
         lw.prefix, lw.constant, 1.0 / lw.window_area, lw.max_offset,
         runs.offsets, runs.row, runs.start, runs.end, idx, shifts, out,
     )

@@ -870,22 +870,11 @@ def distances(
     (M, K) float32 ndarray
         ``sum_k d(k) [S_i(k) != S_m(k)] / (H * W)`` for each silhouette and offset.
     """
-    lw = weights if isinstance(weights, LevelWeights) else weights.levels[level]
-    if runs.shape != lw.shape:
-        raise ValueError(f"runs have shape {runs.shape} but the level has shape {lw.shape}")
     idx = np.arange(len(runs), dtype=np.int64) if indices is None else _check_indices(indices, len(runs))
     shifts = np.zeros((1, 2), np.int64) if offsets is None else np.asarray(offsets)
     if shifts.ndim != 2 or shifts.shape[1] != 2 or not np.issubdtype(shifts.dtype, np.integer):
         raise ValueError(f"offsets must be a (K, 2) integer array of (dx, dy), got {shifts.dtype} {shifts.shape}")
-    if shifts.size and np.abs(shifts).max() > lw.max_offset:
-        raise ValueError(f"offsets must be at most {lw.max_offset} pixels, got {np.abs(shifts).max()}")
-    shifts = np.ascontiguousarray(np.broadcast_to(shifts.astype(np.int64), (idx.size,) + shifts.shape))
-    out = np.empty(shifts.shape[:2], np.float32)
-    _distances(
-        lw.prefix, lw.constant, 1.0 / lw.window_area, lw.max_offset,
-        runs.offsets, runs.row, runs.start, runs.end, idx, shifts, out,
-    )
-    return out
+    return distances_each(weights, level, runs, idx, np.broadcast_to(shifts, (idx.size,) + shifts.shape))
 
 
 def distances_each(

@@ -307,7 +307,7 @@ class Tracker:
         self._view = view / max(np.linalg.norm(view), 1e-9)  # horizontal viewing direction
         # where the lowest pixel's ground point lies along it, from the root, for a body
         # standing at each heading (0 = facing the camera): toes, side or heels
-        self._typical_along = contact_by_heading(self._body, tree.camera)
+        self._standing_contact = contact_by_heading(self._body, tree.camera)
         self._heading: float | None = None  # body front relative to facing the camera, radians
 
     # -- alignment ------------------------------------------------------------------
@@ -366,7 +366,7 @@ class Tracker:
 
     def _typical_contact(self) -> float:
         """:data:`contact_by_heading` at the tracked heading (facing the camera on a fresh track)."""
-        table = self._typical_along
+        table = self._standing_contact
         x = (0.0 if self._heading is None else self._heading) / (2 * math.pi) * table.size % table.size
         i = int(x)
         f = x - i

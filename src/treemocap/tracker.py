@@ -28,7 +28,7 @@ from .body import PARTS, get_body
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_labels, render_silhouettes
-from .silhouette import (DistanceConfig, FrameWeights, distances, distances_each, frame_weights, level_weights,
+from .silhouette import (DistanceConfig, distances, distances_each, frame_weights, level_weights,
                          mask_distances, pyramid, runs_bbox)
 from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
                        forward_kinematics, mirror_poses, wrap_angles)
@@ -302,9 +302,7 @@ class Tracker:
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)
             self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
-        view = self.cam.R[2].copy()
-        view[1] = 0.0
-        self._view = view / max(np.linalg.norm(view), 1e-9)  # horizontal viewing direction
+        self._view = _horizontal(self.cam.R[2])  # horizontal viewing direction
         # where the lowest pixel's ground point lies along it, from the root, for a body
         # standing at each heading (0 = facing the camera): toes, side or heels
         self._standing_contact = contact_by_heading(self._body, tree.camera)
@@ -406,8 +404,7 @@ class Tracker:
             k = float(self.cam.world_to_camera(G)[2]) / self._z0
             canon = self.canonical_mask(mask, G, k / scale)
             lw = level_weights(pyramid(canon)[1], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1)
-            fw = FrameWeights((lw, lw, lw), self.dist_config)
-            scores.append(float(distances(fw, 1, tree.levels[1].runs, indices=parents, offsets=grid).min()))
+            scores.append(float(distances(lw, None, tree.levels[1].runs, indices=parents, offsets=grid).min()))
         scores = np.log(np.maximum(scores, 1e-9))
         logf = np.log(SIZE_FACTORS)
         i = int(np.argmin(scores))
@@ -450,9 +447,7 @@ class Tracker:
         top, u = self._node_tops[node]
         d = self.cam.pixel_ray(np.array([u + off[0], top + off[1] - 0.5]))
         c = self.cam.center
-        n = c - self._anchor
-        n[1] = 0.0
-        n /= max(float(np.linalg.norm(n)), 1e-9)
+        n = _horizontal(c - self._anchor)
         s = ((self._anchor - c) @ n) / (d @ n)
         return float((c + s * d)[1])
 
@@ -679,9 +674,12 @@ class Tracker:
 
     def _plane_normal(self, root: np.ndarray) -> np.ndarray:
         """(3,) horizontal unit direction from the camera to ``root``."""
-        n = np.asarray(root, float) - self.cam.center
-        n[1] = 0.0
-        return n / max(float(np.linalg.norm(n)), 1e-9)
+        return _horizontal(np.asarray(root, float) - self.cam.center)
+
+    def _yaw_to_camera(self, point: np.ndarray) -> float:
+        """Heading (radians about +y, 0 = facing +z) that faces the camera from ``point``."""
+        c = self.cam.center
+        return math.atan2(c[0] - point[0], c[2] - point[2])
 
     def _choose_facing(self, res: FrameResult) -> bool:
         """Report the estimate or its :func:`view_twin`, whichever keeps the body's turn going.
@@ -697,8 +695,7 @@ class Tracker:
         joints, pose = view_twin(res.joints_3d, res.pose, self._plane_normal(res.root))
         yaw_twin = float(_forward_yaw(joints[None])[0])
         if self._facing is None:
-            c = self.cam.center
-            predicted = math.atan2(c[0] - res.root[0], c[2] - res.root[2])
+            predicted = self._yaw_to_camera(res.root)
         else:
             predicted = self._facing + self._turn * self._dt
         twin = (_angle(yaw_twin - yaw) > FACING_SPLIT
@@ -716,14 +713,12 @@ class Tracker:
             self._facing = predicted + step
             rate = np.clip(self._turn + step / self._dt, -MAX_TURN_RAD_S, MAX_TURN_RAD_S)
             self._turn = float((1.0 - TURN_GAIN) * self._turn + TURN_GAIN * rate)
-        c = self.cam.center
-        self._heading = float(wrap_angles(self._facing - math.atan2(c[0] - res.root[0], c[2] - res.root[2])))
+        self._heading = float(wrap_angles(self._facing - self._yaw_to_camera(res.root)))
         return twin
 
     def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
         """Rotation about +y (3, 3) and angle turning the canonical view into the view from ``ground``."""
-        c = self.cam.center
-        dyaw = math.atan2(c[0] - ground[0], c[2] - ground[2]) - self.tree.facing_yaw
+        dyaw = self._yaw_to_camera(ground) - self.tree.facing_yaw
         cy, sy = math.cos(dyaw), math.sin(dyaw)
         return np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]), dyaw
 
@@ -789,9 +784,7 @@ class HeightGauge:
         if not np.all(np.isfinite(g)):
             return None
         c = self.cam.center
-        n = c - g
-        n[1] = 0.0
-        n /= max(np.linalg.norm(n), 1e-9)
+        n = _horizontal(c - g)
         d = self.cam.pixel_ray(np.array([ut, vt - 0.5]))
         denom = d @ n
         if abs(denom) < 1e-9:
@@ -827,6 +820,12 @@ def head_on_top(mask: np.ndarray, metres_per_px: float) -> bool:
     span = (on[-1] - on[0] + 1) * metres_per_px
     offset = abs(0.5 * (on[0] + on[-1]) - median_column(mask)) * metres_per_px
     return bool(span > HAND_SPAN_M or offset <= HEAD_OFFSET_M)
+
+
+def _horizontal(v: np.ndarray) -> np.ndarray:
+    """(3,) unit vector of ``v`` with its vertical (y) part removed."""
+    h = np.array([v[0], 0.0, v[2]], dtype=np.float64)
+    return h / max(float(np.linalg.norm(h)), 1e-9)
 
 
 def median_column(mask: np.ndarray) -> float:
@@ -886,9 +885,7 @@ def contact_by_heading(body, cam: Camera, n: int = CONTACT_HEADINGS) -> np.ndarr
         the side, the heels from behind, each with the ray's run down to the ground.
     """
     anchor, _ = canonical_anchor(cam)
-    view = cam.R[2].copy()
-    view[1] = 0.0
-    view /= max(float(np.linalg.norm(view)), 1e-9)
+    view = _horizontal(cam.R[2])
     feet = foot_pixels(standing_silhouette(body, cam, 2 * np.pi * np.arange(n) / n))
     ground = np.array([cam.ground_point(f) if np.all(np.isfinite(f)) else anchor for f in feet])
     along = (ground - anchor) @ view

@@ -61,10 +61,66 @@ def _edge_bound(a, xa, r, top_left, lo, hi):  # pragma: no cover - numba
     return lo, hi
 
 
+#: Triangles spanning fewer pixel columns than this are filled by testing each pixel of
+#: their box, cheaper than narrowing each row's span from the edges (most triangles at 80x60).
+DIRECT_SPAN = 4
+
+
+@numba.njit(cache=True, inline="always")
+def _setup(xs, ys, tri, w, h):  # pragma: no cover - numba
+    """A triangle's pixel box and edge functions; ``umin > umax`` when it covers no pixel centre.
+
+    Back-facing and degenerate triangles cover none (front faces have negative area with y
+    down). Edge k runs from vertex k + 1 to k + 2: E_k(u, v) = a_k (u - x_k+1) + b_k (v - y_k+1),
+    positive inside once the vertices are swapped to positive area; ``tl_k`` marks top or left
+    edges, which own the centres on them.
+    """
+    i0, i1, i2 = tri[0], tri[2], tri[1]
+    x0, y0, x1, y1, x2, y2 = xs[i0], ys[i0], xs[i1], ys[i1], xs[i2], ys[i2]
+    area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+    umin, umax, vmin, vmax = 0, -1, 0, -1
+    if area > 0.0:
+        umin = max(int(math.ceil(min(x0, min(x1, x2)))), 0)
+        umax = min(int(math.floor(max(x0, max(x1, x2)))), w - 1)
+        vmin = max(int(math.ceil(min(y0, min(y1, y2)))), 0)
+        vmax = min(int(math.floor(max(y0, max(y1, y2)))), h - 1)
+        if vmin > vmax:
+            umax = umin - 1
+    return i0, i1, i2, x0, y0, x1, y1, x2, y2, area, umin, umax, vmin, vmax
+
+
+@numba.njit(cache=True, inline="always")
+def _edges(x0, y0, x1, y1, x2, y2):  # pragma: no cover - numba
+    """Edge coefficients (a_k, b_k) and top-left flags of a positive-area triangle (see :func:`_setup`)."""
+    a0, b0 = y1 - y2, x2 - x1
+    a1, b1 = y2 - y0, x0 - x2
+    a2, b2 = y0 - y1, x1 - x0
+    tl0 = a0 > 0.0 or (a0 == 0.0 and b0 > 0.0)
+    tl1 = a1 > 0.0 or (a1 == 0.0 and b1 > 0.0)
+    tl2 = a2 > 0.0 or (a2 == 0.0 and b2 > 0.0)
+    return a0, b0, a1, b1, a2, b2, tl0, tl1, tl2
+
+
+@numba.njit(cache=True, inline="always")
+def _row_span(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, umin, umax):  # pragma: no cover
+    """Pixel span [lo, hi] of one row from the edge lines, its ends checked per pixel."""
+    flo, fhi = _edge_bound(a0, x1, r0, tl0, float(umin), float(umax))
+    flo, fhi = _edge_bound(a1, x2, r1, tl1, flo, fhi)
+    flo, fhi = _edge_bound(a2, x0, r2, tl2, flo, fhi)
+    if flo > fhi + 2.0:
+        return 0, -1
+    lo, hi = max(int(flo) - 1, umin), min(int(fhi) + 1, umax)
+    while lo <= hi and not _inside(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, lo):
+        lo += 1
+    while hi >= lo and not _inside(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, hi):
+        hi -= 1
+    return lo, hi
+
+
 @numba.njit(cache=True)
-def _rasterize(xs, ys, iz, tris, tri_label, vnormals, depth_test, write_normals,
+def _rasterize(xs, ys, iz, tris, tri_label, vnormals, write_normals,
                zbuf, labels, normals_out):  # pragma: no cover - numba
-    """Rasterise one image in place. ``iz`` is 1/z per vertex; ``zbuf`` holds 1/z (0 = empty).
+    """Rasterise one image in place with the depth test. ``iz`` is 1/z per vertex; ``zbuf`` holds 1/z (0 = empty).
 
     Each row of a triangle's bounding box gets its pixel span from the three edge lines, then
     the span ends are checked with the exact per-pixel test, so the result is that of
@@ -72,46 +128,15 @@ def _rasterize(xs, ys, iz, tris, tri_label, vnormals, depth_test, write_normals,
     """
     h, w = labels.shape
     for t in range(tris.shape[0]):
-        i0, i1, i2 = tris[t, 0], tris[t, 1], tris[t, 2]
-        x0, y0, x1, y1, x2, y2 = xs[i0], ys[i0], xs[i1], ys[i1], xs[i2], ys[i2]
-        area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
-        if area >= 0.0:  # back-facing or degenerate (front faces have area < 0 with y down)
+        i0, i1, i2, x0, y0, x1, y1, x2, y2, area, umin, umax, vmin, vmax = _setup(xs, ys, tris[t], w, h)
+        if umin > umax:
             continue
-        # Swap to positive area: edges (a -> b) then have the inside on E > 0.
-        i1, i2 = i2, i1
-        x1, y1, x2, y2 = x2, y2, x1, y1
-        area = -area
-        umin = max(int(math.ceil(min(x0, min(x1, x2)))), 0)
-        umax = min(int(math.floor(max(x0, max(x1, x2)))), w - 1)
-        vmin = max(int(math.ceil(min(y0, min(y1, y2)))), 0)
-        vmax = min(int(math.floor(max(y0, max(y1, y2)))), h - 1)
-        if umin > umax or vmin > vmax:
-            continue
-        # Edge k runs from vertex k + 1 to k + 2: E_k(u, v) = a_k (u - x_k+1) + b_k (v - y_k+1).
-        a0, b0 = y1 - y2, x2 - x1
-        a1, b1 = y2 - y0, x0 - x2
-        a2, b2 = y0 - y1, x1 - x0
-        # Top or left edges (inside to the right of or below them) own the centres on them.
-        tl0 = a0 > 0.0 or (a0 == 0.0 and b0 > 0.0)
-        tl1 = a1 > 0.0 or (a1 == 0.0 and b1 > 0.0)
-        tl2 = a2 > 0.0 or (a2 == 0.0 and b2 > 0.0)
+        a0, b0, a1, b1, a2, b2, tl0, tl1, tl2 = _edges(x0, y0, x1, y1, x2, y2)
         inv_area = 1.0 / area
         lab = tri_label[t]
         for v in range(vmin, vmax + 1):
             r0, r1, r2 = b0 * (v - y1), b1 * (v - y2), b2 * (v - y0)
-            flo, fhi = _edge_bound(a0, x1, r0, tl0, float(umin), float(umax))
-            flo, fhi = _edge_bound(a1, x2, r1, tl1, flo, fhi)
-            flo, fhi = _edge_bound(a2, x0, r2, tl2, flo, fhi)
-            if flo > fhi + 2.0:
-                continue
-            lo, hi = max(int(flo) - 1, umin), min(int(fhi) + 1, umax)
-            while lo <= hi and not _inside(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, lo):
-                lo += 1
-            while hi >= lo and not _inside(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, hi):
-                hi -= 1
-            if not depth_test:
-                labels[v, lo:hi + 1] = lab
-                continue
+            lo, hi = _row_span(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, umin, umax)
             for u in range(lo, hi + 1):
                 l0 = (a0 * (u - x1) + r0) * inv_area
                 l1 = (a1 * (u - x2) + r1) * inv_area
@@ -130,6 +155,29 @@ def _rasterize(xs, ys, iz, tris, tri_label, vnormals, depth_test, write_normals,
                     normals_out[v, u, 0] = n0 * s
                     normals_out[v, u, 1] = n1 * s
                     normals_out[v, u, 2] = n2 * s
+
+
+@numba.njit(cache=True)
+def _fill_coverage(xs, ys, tris, tri_bits, out):  # pragma: no cover - numba
+    """OR into each pixel of ``out`` (H, W) uint8 the ``tri_bits`` of every triangle covering it."""
+    h, w = out.shape
+    for t in range(tris.shape[0]):
+        i0, i1, i2, x0, y0, x1, y1, x2, y2, area, umin, umax, vmin, vmax = _setup(xs, ys, tris[t], w, h)
+        if umin > umax:
+            continue
+        a0, b0, a1, b1, a2, b2, tl0, tl1, tl2 = _edges(x0, y0, x1, y1, x2, y2)
+        bits = tri_bits[t]
+        narrow = umax - umin < DIRECT_SPAN
+        for v in range(vmin, vmax + 1):
+            r0, r1, r2 = b0 * (v - y1), b1 * (v - y2), b2 * (v - y0)
+            if narrow:
+                for u in range(umin, umax + 1):
+                    if _inside(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, u):
+                        out[v, u] |= bits
+            else:
+                lo, hi = _row_span(a0, x1, r0, tl0, a1, x2, r1, tl1, a2, x0, r2, tl2, umin, umax)
+                for u in range(lo, hi + 1):
+                    out[v, u] |= bits
 
 
 @numba.njit(cache=True)
@@ -180,8 +228,9 @@ def _render_batch(local, vjoint, tris, tri_label, pos, rot, rc, tc, fx, fy, cx, 
             return i
         if depth_test:
             zbuf[:, :] = 0.0
-        _rasterize(xs, ys, iz, tris, tri_label, no_normals, depth_test, False, zbuf, out[i],
-                   no_normal_img)
+            _rasterize(xs, ys, iz, tris, tri_label, no_normals, False, zbuf, out[i], no_normal_img)
+        else:
+            _fill_coverage(xs, ys, tris, tri_label, out[i])
     return -1
 
 
@@ -194,12 +243,20 @@ def _check_poses(poses: np.ndarray) -> np.ndarray:
     return p
 
 
-def _render(body: BodyModel, poses: np.ndarray, camera: Camera, depth_test: bool) -> np.ndarray:
+def _render(body: BodyModel, poses: np.ndarray, camera: Camera, depth_test: bool,
+            triangle_bits: np.ndarray | None = None) -> np.ndarray:
     p = _check_poses(poses)
     pos, rot = forward_kinematics(body.skeleton, p)
     out = np.zeros((p.shape[0], camera.height, camera.width), dtype=np.uint8)
-    labels = body.triangle_part if depth_test else np.ones(body.n_triangles, dtype=np.uint8)
-    bad = _render_batch(body.vertices_local, body.vertex_joint, body.triangles, labels, pos, rot,
+    if depth_test:
+        tri_label = body.triangle_part
+    elif triangle_bits is None:
+        tri_label = np.ones(body.n_triangles, dtype=np.uint8)
+    else:
+        tri_label = np.ascontiguousarray(triangle_bits, dtype=np.uint8)
+        if tri_label.shape != (body.n_triangles,):
+            raise ValueError(f"triangle_bits must have shape ({body.n_triangles},), got {tri_label.shape}")
+    bad = _render_batch(body.vertices_local, body.vertex_joint, body.triangles, tri_label, pos, rot,
                         camera.R, camera.t, camera.fx, camera.fy, camera.cx, camera.cy, NEAR_M,
                         depth_test, out)
     if bad >= 0:
@@ -239,6 +296,27 @@ def render_silhouettes(body: BodyModel, poses: np.ndarray, camera: Camera) -> np
     (N, H, W) bool ndarray
     """
     return _render(body, poses, camera, False).view(bool)
+
+
+def render_coverage(body: BodyModel, poses: np.ndarray, camera: Camera, triangle_bits: np.ndarray) -> np.ndarray:
+    """Which groups of triangles cover each pixel: the OR of their ``triangle_bits``.
+
+    One pass gives the silhouettes of up to eight overlapping parts of a mesh at once.
+
+    Parameters
+    ----------
+    body : BodyModel
+    poses : (N, 78) float ndarray
+    camera : Camera
+    triangle_bits : (T,) uint8 ndarray
+        Bit k set for the triangles of group k (T = ``body.n_triangles``).
+
+    Returns
+    -------
+    (N, H, W) uint8 ndarray
+        0 where no triangle covers the pixel centre.
+    """
+    return _render(body, poses, camera, False, triangle_bits)
 
 
 def rasterize(points_cam: np.ndarray, triangles: np.ndarray, triangle_label: np.ndarray,
@@ -287,7 +365,7 @@ def rasterize(points_cam: np.ndarray, triangles: np.ndarray, triangle_label: np.
     if want and vn.shape != pc.shape:
         raise ValueError(f"normals_cam must have shape {pc.shape}, got {vn.shape}")
     nimg = np.zeros((h, w, 3) if want else (1, 1, 3), dtype=np.float32)
-    _rasterize(xs, ys, iz, tris, lab, vn, True, want, zbuf, labels, nimg)
+    _rasterize(xs, ys, iz, tris, lab, vn, want, zbuf, labels, nimg)
     with np.errstate(divide="ignore"):
         depth = np.where(zbuf > 0, 1.0 / zbuf, np.inf).astype(np.float32)
     return labels, depth, nimg if want else None

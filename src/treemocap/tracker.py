@@ -27,7 +27,7 @@ import numpy as np
 from .body import PARTS, get_body
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
-from .render import outline_hidden_parts, render_labels, render_silhouettes
+from .render import outline_hidden_parts, render_coverage, render_labels, render_silhouettes
 from .silhouette import (DistanceConfig, distances, distances_each, frame_weights, level_weights,
                          mask_distances, pyramid, runs_bbox)
 from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
@@ -298,7 +298,10 @@ class Tracker:
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
         self._hidden_cam = tree.camera.scaled(*tree.levels[1].runs.shape[::-1])
-        self._limb_meshes = [_split_mesh(self._body, joints[0]) for joints in LIMBS.values()]
+        moving = [_moves_with(self._body, joints[0]) for joints in LIMBS.values()]
+        self._limb_meshes = [_submesh(self._body, m) for m in moving]
+        # bit k: the triangles that stay when limb k moves (one render gives every limb's rest)
+        self._rest_bits = _group_bits([~m for m in moving])
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)
             self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
@@ -637,8 +640,9 @@ class Tracker:
             return base, tree.joints[pose_i].astype(np.float64)
         shift = tuple(np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64))
         donors = tree.poses[cands].astype(np.float64)
-        trials, masks, spans = [base[None]], [render_silhouettes(self._body, base[None], self._limb_cam)], []
-        for ch, (rest, limb) in zip(LIMB_CHANNELS, self._limb_meshes):
+        cover = render_coverage(self._body, base[None], self._limb_cam, self._rest_bits)
+        trials, masks, spans = [base[None]], [cover != 0], []
+        for k, (ch, limb) in enumerate(zip(LIMB_CHANNELS, self._limb_meshes)):
             # donors whose part is posed as the chosen one's add nothing
             new = np.abs(wrap_angles(donors[:, ch] - base[ch])).max(axis=1) > LIMB_MIN_CHANGE
             start = sum(len(t) for t in trials)
@@ -649,7 +653,7 @@ class Tracker:
             t[:, ch] = donors[new][:, ch]
             trials.append(t)
             # the rest of the body does not move with the part: render it once
-            masks.append(render_silhouettes(limb, t, self._limb_cam) | render_silhouettes(rest, base[None], self._limb_cam))
+            masks.append(render_silhouettes(limb, t, self._limb_cam) | ((cover >> k) & 1).astype(bool))
         trials = np.concatenate(trials)
         if len(trials) == 1:
             return base, tree.joints[pose_i].astype(np.float64)
@@ -892,10 +896,8 @@ def contact_by_heading(body, cam: Camera, n: int = CONTACT_HEADINGS) -> np.ndarr
     return np.where(np.isfinite(along), along, 0.0)
 
 
-def _split_mesh(body, joint: str):
-    """``body`` as two meshes: the triangles that move with ``joint``'s angles and the rest."""
-    from dataclasses import replace
-
+def _moves_with(body, joint: str) -> np.ndarray:
+    """(T,) bool: the triangles of ``body`` that move with ``joint``'s angles."""
     from .skeleton import INDEX, PARENTS
 
     moves = np.zeros(len(PARENTS), bool)
@@ -903,16 +905,27 @@ def _split_mesh(body, joint: str):
     for j in range(len(PARENTS)):  # parents come before children
         if PARENTS[j] >= 0 and moves[PARENTS[j]]:
             moves[j] = True
-    sel = moves[body.vertex_joint[body.triangles]].any(axis=1)
-    meshes = []
-    for m in (~sel, sel):
-        tris = body.triangles[m]
-        used, inverse = np.unique(tris, return_inverse=True)  # only the vertices in use get posed
-        meshes.append(replace(body, vertices_local=body.vertices_local[used], vertex_joint=body.vertex_joint[used],
-                              normals_local=body.normals_local[used],
-                              triangles=inverse.reshape(tris.shape).astype(body.triangles.dtype),
-                              triangle_part=body.triangle_part[m]))
-    return tuple(meshes)
+    return moves[body.vertex_joint[body.triangles]].any(axis=1)
+
+
+def _group_bits(groups: list[np.ndarray]) -> np.ndarray:
+    """(T,) uint8 with bit k set for the triangles in (T,) bool ``groups[k]`` (at most eight)."""
+    bits = np.zeros(groups[0].shape, np.uint8)
+    for k, g in enumerate(groups):
+        bits |= g.astype(np.uint8) << k
+    return bits
+
+
+def _submesh(body, triangles: np.ndarray):
+    """``body`` cut down to the selected (T,) bool ``triangles`` and the vertices they use."""
+    from dataclasses import replace
+
+    tris = body.triangles[triangles]
+    used, inverse = np.unique(tris, return_inverse=True)  # only the vertices in use get posed
+    return replace(body, vertices_local=body.vertices_local[used], vertex_joint=body.vertex_joint[used],
+                   normals_local=body.normals_local[used],
+                   triangles=inverse.reshape(tris.shape).astype(body.triangles.dtype),
+                   triangle_part=body.triangle_part[triangles])
 
 
 def fuse_depths(from_feet: float | None, from_top: float | None) -> float | None:

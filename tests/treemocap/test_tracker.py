@@ -143,10 +143,12 @@ def test_scale_of_a_small_subject_is_measured(small_tree, shared_mocap):
     assert r.scale == pytest.approx(child.height_m / get_body("M04").height_m, rel=0.05)
 
 
-def test_split_mesh_renders_the_same_body():
+def test_limb_and_rest_render_the_same_body():
     """The limb refinement renders a limb apart from the rest: together they are the body."""
     from treemocap.body import neutral_pose
-    from treemocap.tracker import LIMBS, _split_mesh
+    from treemocap.render import render_coverage
+    from treemocap.skeleton import angle_slice
+    from treemocap.tracker import LIMBS, _group_bits, _moves_with, _submesh
 
     body = get_body("W06")
     cam = default_camera(160, 120)
@@ -154,16 +156,19 @@ def test_split_mesh_renders_the_same_body():
     p = np.repeat(neutral_pose(root_height_m=body.root_height_m)[None], 6, axis=0)
     p[:, 3:] += rng.normal(0.0, 0.3, (6, 75))
     whole = render_silhouettes(body, p, cam)
-    for joints in LIMBS.values():
-        rest, limb = _split_mesh(body, joints[0])
-        assert len(limb.triangles) and len(rest.triangles)
-        assert np.array_equal(whole, render_silhouettes(rest, p, cam) | render_silhouettes(limb, p, cam))
+    moving = [_moves_with(body, joints[0]) for joints in LIMBS.values()]
+    cover = render_coverage(body, p, cam, _group_bits([~m for m in moving]))
+    assert np.array_equal(cover != 0, whole)
+    for k, (joints, m) in enumerate(zip(LIMBS.values(), moving)):
+        assert 0 < m.sum() < m.size
+        rest = ((cover >> k) & 1).astype(bool)
+        assert np.array_equal(rest, render_silhouettes(_submesh(body, ~m), p, cam))
+        assert np.array_equal(whole, rest | render_silhouettes(_submesh(body, m), p, cam))
         if joints[0] == "LeftShoulder":  # the rest does not move with the limb's angles
-            from treemocap.skeleton import angle_slice
-
             moved = p.copy()
             moved[:, angle_slice("LeftArm")] += 0.5
-            assert np.array_equal(render_silhouettes(rest, p, cam), render_silhouettes(rest, moved, cam))
+            assert np.array_equal(rest, (render_coverage(body, moved, cam, _group_bits([~m])) & 1).astype(bool))
+            assert not np.array_equal(whole, render_silhouettes(body, moved, cam))
 
 
 def test_limb_refinement_does_not_hurt_tracking(small_tree, shared_mocap):

@@ -828,15 +828,32 @@ def _distances(prefix, constant, inv_area, margin, offsets, row, start, end, ind
     K = shifts.shape[1]
     flat = prefix.ravel()
     stride = prefix.shape[1]
+    longest = 0
+    for a in range(indices.size):
+        longest = max(longest, offsets[indices[a] + 1] - offsets[indices[a]])
+    # a silhouette's runs as flat-table positions, once for all its offsets
+    ls = np.empty(longest, np.int64)
+    le = np.empty(longest, np.int64)
     for a in range(indices.size):
         i = indices[a]
-        lo, hi = offsets[i], offsets[i + 1]
+        lo, n = offsets[i], offsets[i + 1] - offsets[i]
+        if K == 1:  # one offset: not worth the copy
+            base = (shifts[a, 0, 1] + margin) * stride + shifts[a, 0, 0] + margin
+            acc = 0.0
+            for j in range(lo, lo + n):
+                b = base + np.int64(row[j]) * stride
+                acc += flat[b + end[j]] - flat[b + start[j]]
+            out[a, 0] = (constant + acc) * inv_area
+            continue
+        for j in range(n):
+            b = np.int64(row[lo + j]) * stride
+            ls[j] = b + start[lo + j]
+            le[j] = b + end[lo + j]
         for k in range(K):
             base = (shifts[a, k, 1] + margin) * stride + shifts[a, k, 0] + margin
             acc = 0.0
-            for j in range(lo, hi):
-                b = base + np.int64(row[j]) * stride
-                acc += flat[b + end[j]] - flat[b + start[j]]
+            for j in range(n):
+                acc += flat[base + le[j]] - flat[base + ls[j]]
             out[a, k] = (constant + acc) * inv_area
 
 

@@ -534,24 +534,27 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
     from .synth import load_scene
 
     tree = load_tree(tree_path)
+    arm = [CONTRACT_NAMES.index(n) for n in ARM_JOINTS]
     out = []
     for d in scene_dirs:
         scene = load_scene(d)
         masks = observed_masks(scene)
-        truth3, _ = _visible_truth(scene)
+        truth3, truth2 = _visible_truth(scene)
         has_truth = np.all(np.isfinite(truth3), axis=(1, 2))
         for label, distance, dynamics in configs:
             tracker = Tracker(tree, scene.camera, TrackerConfig(distance=distance, dynamics=dynamics,
                                                                 **tracker_kwargs))
             pred = np.full_like(truth3, np.nan)
+            pred2 = np.full_like(truth2, np.nan)
             for i, m in enumerate(masks):
                 r = tracker.process_mask(m, i, i / scene.fps)
                 if r.joints_3d is not None:
-                    pred[i] = r.joints_3d
-            arm = arm_errors(pred, truth3)
-            out.append({"scene": d, "config": label, "class": classify_arm_run(arm, has_truth=has_truth),
-                        "arm_error_mm": float(np.nanmean(arm[has_truth]) * 1e3) if np.isfinite(arm[has_truth]).any()
-                        else float("nan")})
+                    pred[i], pred2[i] = r.joints_3d, r.joints_2d
+            err = arm_errors(pred, truth3)[has_truth]
+            err2 = np.linalg.norm(pred2[:, arm] - truth2[:, arm], axis=-1).mean(-1)[has_truth]
+            out.append({"scene": d, "config": label, "class": classify_arm_run(err),
+                        "arm_error_mm": float(np.nanmean(err) * 1e3) if np.isfinite(err).any() else float("nan"),
+                        "arm_error_px": float(np.nanmean(err2)) if np.isfinite(err2).any() else float("nan")})
     return out, _own_peak_mb()
 
 
@@ -618,6 +621,7 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
             if r["scene"] == d:
                 entry[r["config"]] = r["class"]
                 entry[r["config"] + " arm mm"] = round(r["arm_error_mm"], 1)
+                entry[r["config"] + " arm px"] = round(r["arm_error_px"], 1)
         table.append(entry)
     counts = {label: {c: sum(e[label] == c for e in table) for c in FIG4_CLASSES} for label, _, _ in FIG4_CONFIGS}
     return {"counts": counts, "runs": table, "frames": runs[0].frames if runs else 0, "fps": FIG4_FPS,
@@ -797,6 +801,9 @@ def _fig4_rows(result: BenchResult) -> tuple[list[str], list[list[str]]]:
     f = result.figure4
     header = ["class"] + list(f["configs"])
     rows = [[c] + [str(f["counts"][label][c]) for label in f["configs"]] for c in FIG4_CLASSES]
+    for unit, about, fmt in (("mm", "arm error, mm (3D)", ".0f"), ("px", "arm error in the image, px", ".1f")):
+        rows.append([about] + [_f(float(np.nanmean([e.get(f"{label} arm {unit}", np.nan) for e in f["runs"]])), fmt)
+                               for label in f["configs"]])
     return header, rows
 
 
@@ -973,6 +980,8 @@ def _notes() -> list[str]:
         f"*fail* when over {FIG4_LOST_M * 1e3:.0f} mm (or no estimate) in more than "
         f"{FIG4_FAIL_FRACTION:.0%} of the last {FIG4_TAIL:.0%} of the frames; *success* when under "
         f"{FIG4_SUCCESS_M * 1e3:.0f} mm in at least {FIG4_SUCCESS_FRACTION:.0%} of the frames; *error* otherwise. "
+        "The table's last rows are the mean over runs of that error and of the elbows' and wrists' error "
+        "in the image (pixels at 320x240), which is all an overlay like the paper's shows. "
         f"Runs vary body ({', '.join(FIG4_BODIES)}), speed ({', '.join(map(str, FIG4_SPEEDS))}), "
         f"heading ({', '.join(f'{y:+.0f}' for y in FIG4_YAWS_DEG)} degrees), start frame and noise seed.",
         "Times: capture = reading and decoding a frame; pose = the tracker; total includes background "

@@ -201,6 +201,9 @@ def test_quick_bench_writes_the_report(tiny_mocap, tmp_path):
     assert [s["scene"]["name"] for s in data["scenes"]] == [s.name for s in bench.QUICK_SCENES]
     counts = result.figure4["counts"]
     assert all(sum(c.values()) == bench.QUICK_FIG4_RUNS for c in counts.values())
+    _, rows = bench._fig4_rows(result)
+    image_px = [float(v) for v in rows[-1][1:]]  # every run tracked: a finite error in the image
+    assert rows[-1][0].endswith("px") and all(0.0 <= v < 100.0 for v in image_px)
     assert result.scenes[0].metrics.recovery_frames is not None
     assert {name for name, *_ in result.timing} == {"capture", "pose", "total"}
     text = readme.read_text()

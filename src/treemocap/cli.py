@@ -243,6 +243,9 @@ def track(
     refine: Optional[int] = typer.Option(None, "--refine", min=0,
                                          help="Nodes per level lending limbs to the chosen pose (default 12; "
                                               "0: the tree's pose only, faster)."),
+    smooth: Optional[float] = typer.Option(None, "--smooth", min=0.0,
+                                           help="Cutoff in Hz of the output's low-pass at rest (default 0.5; "
+                                                "higher follows sooner, 0: each frame's estimate as it is)."),
 ) -> None:
     """Track a person: write one POSES.jsonl line per frame (see the contract)."""
     from rich.table import Table
@@ -256,7 +259,8 @@ def track(
                    camera=camera, subject=subject, body=body, bvh=bvh, overlay=overlay, show=show,
                    silhouettes=silhouettes, fps=fps, mocap=mocap, max_frames=max_frames,
                    tracker=TrackerConfig(distance=distance, dynamics=dynamics,
-                                         **({} if refine is None else {"refine_limbs": refine})))
+                                         **({} if refine is None else {"refine_limbs": refine}),
+                                         **({} if smooth is None else {"smooth_hz": smooth})))
     try:
         with _Bars() as bars:
             summary = run_track(job, progress=bars)

@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass, field
 
 import cv2
+import numba
 import numpy as np
 
 from .body import PARTS, get_body
@@ -31,7 +32,8 @@ from .render import outline_hidden_parts, render_coverage, render_labels, render
 from .silhouette import (DistanceConfig, distances, distances_each, frame_weights, level_weights,
                          mask_distances, pyramid, runs_bbox)
 from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
-                       forward_kinematics, mirror_poses, wrap_angles)
+                       euler_zyx_to_matrix, forward_kinematics, matrix_to_euler_zyx, mirror_poses,
+                       wrap_angles)
 from .tree import MOTION_SIGMA_FPS, TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels
 
 log = logging.getLogger(__name__)
@@ -132,6 +134,16 @@ TURN_GAIN = 0.15
 MAX_TURN_RAD_S = math.radians(180.0)
 
 
+#: Output smoothing (:class:`PoseSmoother`): the speeds' own cutoff, Hz; the lever arm, m, that
+#: turns a rotation's rate into a speed for the cutoff's rise, and the root speed's weight in it
+#: (the root's depth is smoothed already); steps larger than the last two are taken as they come.
+SMOOTH_DERIVATIVE_HZ = 1.0
+SMOOTH_LEVER_M = 0.5
+SMOOTH_ROOT_GAIN = 10.0
+SMOOTH_RESET_RAD = math.radians(90.0)
+SMOOTH_RESET_M = 0.5
+
+
 def occluded_mask(bits: int) -> tuple[np.ndarray, np.ndarray]:
     """Occluded contract joints from a part bitmask: (joints in hidden parts, joints to inflate)."""
     hidden = np.array([(bits >> p) & 1 for p in range(len(PARTS))], bool)
@@ -168,6 +180,12 @@ class TrackerConfig:
         angles from one of the ``refine_limbs`` nodes nearest the frame at the top and at
         the bottom level, where that explains the silhouette better (a raised arm and a
         stride the database never held together); 0 reports the tree's pose as it is.
+    smooth_hz : float
+        Cutoff, Hz, of the low-pass over the reported pose of a subject at rest (the 1-euro
+        filter of :class:`PoseSmoother`); 0 reports each frame's estimate as it is.
+    smooth_beta : float
+        How fast the cutoff rises with speed, Hz per m/s: fast motion is followed with
+        little lag, jitter at rest is removed.
     frontal_bias : float
         Concentration of the uniform prior towards facing the camera (0 = uniform).
     initial_bias : float
@@ -184,6 +202,8 @@ class TrackerConfig:
     adapt_scale: bool = True
     refine_top: int = 96
     refine_limbs: int = 12
+    smooth_hz: float = 0.5
+    smooth_beta: float = 0.25
     frontal_bias: float = 3.0
     initial_bias: float = 8.0
 
@@ -192,6 +212,8 @@ class TrackerConfig:
             raise ValueError(f"distance must be nwxor, wxor or xor, got {self.distance!r}")
         if self.dynamics not in ("occlusion", "plain"):
             raise ValueError(f"dynamics must be occlusion or plain, got {self.dynamics!r}")
+        if not (self.smooth_hz >= 0.0 and self.smooth_beta >= 0.0):
+            raise ValueError(f"smooth_hz and smooth_beta must be >= 0, got {self.smooth_hz}, {self.smooth_beta}")
 
 
 def _grid(r: int) -> np.ndarray:
@@ -295,6 +317,7 @@ class Tracker:
         self._heights: list[float] = []  # standing heights of frames with the head on top
         self._seen_heights: list[float] = []  # of every measurable frame
         self._body = get_body(tree.body_id)
+        self._smoother = PoseSmoother(config.smooth_hz, config.smooth_beta) if config.smooth_hz > 0 else None
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
         self._hidden_cam = tree.camera.scaled(*tree.levels[1].runs.shape[::-1])
@@ -517,6 +540,8 @@ class Tracker:
         gp = self.ground_position(mask) if area >= self.config.min_area else None
         if gp is None:
             self._frames_lost += 1
+            if self._smoother is not None:
+                self._smoother.reset()
             self.filter.widen(2.0)
             if self._frames_lost > 3:
                 self.filter.reset()
@@ -534,7 +559,15 @@ class Tracker:
             gp = self.ground_position(mask)
             if gp is not None:
                 res = self._track(FrameResult(frame, time_s, mask=mask), mask, *gp)
+        if self._smoother is not None and res.pose is not None:
+            self._report(res, self._smoother(res.pose, time_s))
         return res
+
+    def _report(self, res: FrameResult, pose: np.ndarray) -> None:
+        """Report world ``pose`` (78,) in ``res``: its joints from the body model at the subject's scale."""
+        joints = contract_joints(forward_kinematics(self._body.skeleton.scaled(res.scale), pose[None])[0])[0]
+        res.pose, res.root = pose, pose[:3].copy()
+        res.joints_3d, res.joints_2d = joints, self.camera.project(joints)
 
     def _track(self, res: FrameResult, mask: np.ndarray, G: np.ndarray, k: float) -> FrameResult:
         scale = math.exp(self._log_scale)
@@ -752,6 +785,92 @@ class Tracker:
         self._occluded_bits = self._unseen_bits(canonical)
         hidden, _ = occluded_mask(bits)
         res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
+
+
+class PoseSmoother:
+    """The 1-euro filter (Casiez, Roussel and Vogel, CHI 2012) over a stream of pose vectors.
+
+    The root position and each joint's rotation are low-passed with a cutoff that rises with
+    their own smoothed speed: ``min_cutoff_hz + beta * speed``, the speed in m/s for the root
+    (times :data:`SMOOTH_ROOT_GAIN`) and, for a rotation, its rate in rad/s times
+    :data:`SMOOTH_LEVER_M`. A still subject's jitter goes, a fast swing is followed with little
+    lag, and the filter is causal: live output keeps its latency. Rotations are filtered as
+    rotations (along the shortest arc), so Euler angles that jump between equivalent values
+    do not disturb them. A rotation that steps by more than :data:`SMOOTH_RESET_RAD` (a
+    front/back flip, a relock), or a root that steps by more than :data:`SMOOTH_RESET_M`,
+    is taken as it comes.
+
+    Parameters
+    ----------
+    min_cutoff_hz : float
+        Cutoff at rest, Hz (> 0).
+    beta : float
+        Cutoff rise, Hz per m/s (>= 0).
+    """
+
+    def __init__(self, min_cutoff_hz: float, beta: float) -> None:
+        if not (min_cutoff_hz > 0.0 and beta >= 0.0):
+            raise ValueError(f"need min_cutoff_hz > 0 and beta >= 0, got {min_cutoff_hz}, {beta}")
+        self.min_cutoff_hz = float(min_cutoff_hz)
+        self.beta = float(beta)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream: the next pose passes unchanged."""
+        self._t: float | None = None
+
+    @staticmethod
+    def _alpha(cutoff_hz: np.ndarray | float, dt: float) -> np.ndarray | float:
+        tau = 1.0 / (2.0 * math.pi * np.asarray(cutoff_hz))
+        return 1.0 / (1.0 + tau / dt)
+
+    def __call__(self, pose: np.ndarray, time_s: float) -> np.ndarray:
+        """The smoothed (78,) float64 pose (metres, radians) for ``pose`` seen at ``time_s``."""
+        pose = np.asarray(pose, np.float64)
+        if pose.shape != (POSE_DIM,) or not np.all(np.isfinite(pose)):
+            raise ValueError(f"pose must be a finite ({POSE_DIM},) array, got shape {pose.shape}")
+        rot = euler_zyx_to_matrix(pose[3:].reshape(-1, 3))
+        dt = None if self._t is None else time_s - self._t
+        if dt is None or not dt > 0.0 or np.linalg.norm(pose[:3] - self._root) > SMOOTH_RESET_M:
+            self._t, self._root, self._rot = float(time_s), pose[:3].copy(), rot
+            self._root_speed, self._rate = np.zeros(3), np.zeros(len(rot))
+            return pose.copy()
+        a_d = float(self._alpha(SMOOTH_DERIVATIVE_HZ, dt))
+        step = pose[:3] - self._root
+        self._root_speed += a_d * (np.abs(step) / dt - self._root_speed)
+        cut = self.min_cutoff_hz + self.beta * SMOOTH_ROOT_GAIN * self._root_speed
+        self._root = self._root + self._alpha(cut, dt) * step
+        _smooth_rotations(self._rot, rot, self._rate, a_d, dt, self.min_cutoff_hz,
+                          self.beta * SMOOTH_LEVER_M, SMOOTH_RESET_RAD)
+        self._t = float(time_s)
+        return np.concatenate([self._root, matrix_to_euler_zyx(self._rot).ravel()])
+
+
+@numba.njit(cache=True)
+def _smooth_rotations(rot, new, rate, a_d, dt, min_cutoff, gain, reset):  # pragma: no cover - numba
+    """One 1-euro step of (J, 3, 3) rotations ``rot`` towards ``new``, in place (``rate``: rad/s)."""
+    for j in range(rot.shape[0]):
+        r = rot[j].T @ new[j]  # from the smoothed rotation to the new one
+        c = min(max(0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0), -1.0), 1.0)
+        theta = math.acos(c)
+        if theta > reset:
+            rot[j] = new[j]
+            rate[j] = 0.0
+            continue
+        rate[j] += a_d * (theta / dt - rate[j])
+        if theta < 1e-12:
+            continue
+        a = 1.0 / (1.0 + 1.0 / (2.0 * math.pi * (min_cutoff + gain * rate[j]) * dt))
+        s = 2.0 * math.sin(theta)
+        kx, ky, kz = (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s
+        phi = a * theta
+        sp, cp = math.sin(phi), 1.0 - math.cos(phi)
+        # Rodrigues: I + sin(phi) K + (1 - cos(phi)) K^2 about the unit axis k
+        step = np.array([
+            [1.0 - cp * (ky * ky + kz * kz), -sp * kz + cp * kx * ky, sp * ky + cp * kx * kz],
+            [sp * kz + cp * kx * ky, 1.0 - cp * (kx * kx + kz * kz), -sp * kx + cp * ky * kz],
+            [-sp * ky + cp * kx * kz, sp * kx + cp * ky * kz, 1.0 - cp * (kx * kx + ky * ky)]])
+        rot[j] = rot[j] @ step
 
 
 class HeightGauge:

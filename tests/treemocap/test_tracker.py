@@ -235,3 +235,74 @@ def test_size_is_measured_on_frames_with_the_hands_down(small_tree, shared_mocap
         r = tr.process_mask(m, i, i / 30)
     assert r.scale == pytest.approx(body.height_m / get_body("M04").height_m, rel=0.04)
     assert len(tr._seen_heights) > len(tr._heights) > 0
+
+
+def _smoothed(poses, fps=30.0, **kw):
+    from treemocap.tracker import PoseSmoother
+
+    sm = PoseSmoother(kw.get("hz", 0.5), kw.get("beta", 0.25))
+    return np.array([sm(p, i / fps) for i, p in enumerate(poses)])
+
+
+def _root_rotation(poses):
+    from treemocap.skeleton import angle_slice, euler_zyx_to_matrix
+
+    return euler_zyx_to_matrix(poses[:, angle_slice("Hips")])
+
+
+def test_smoother_keeps_a_still_pose_and_removes_its_jitter():
+    from treemocap.body import neutral_pose
+
+    rng = np.random.default_rng(3)
+    pose = neutral_pose(root_height_m=0.95)
+    pose[3:] += rng.uniform(-0.6, 0.6, 75)
+    still = _smoothed(np.repeat(pose[None], 20, axis=0))
+    np.testing.assert_allclose(still, np.repeat(pose[None], 20, axis=0), atol=1e-9)
+    noisy = np.repeat(pose[None], 90, axis=0)
+    noisy[:, :3] += rng.normal(0.0, 0.02, (90, 3))
+    noisy[:, 3:] += rng.normal(0.0, 0.05, (90, 75))
+    out = _smoothed(noisy)[30:]
+    def err(q):  # root metres, and rotation angle of the root joint, radians
+        r = np.einsum("nji,jk->nik", _root_rotation(q), _root_rotation(pose[None])[0])
+        return np.linalg.norm(q[:, :3] - pose[:3], axis=1), np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    (root_in, rot_in), (root_out, rot_out) = err(noisy[30:]), err(out)
+    assert root_out.mean() < 0.5 * root_in.mean()
+    assert rot_out.mean() < 0.4 * rot_in.mean()
+
+
+def test_smoother_follows_a_steady_turn_through_180_degrees():
+    from treemocap.body import neutral_pose
+    from treemocap.mocap import heading, set_heading
+
+    fps, rate = 30.0, 1.5  # rad/s
+    base = neutral_pose(root_height_m=0.95)
+    yaw = 2.5 + rate * np.arange(90) / fps  # crosses +-pi after 0.4 s
+    poses = set_heading(np.repeat(base[None], 90, axis=0), yaw)
+    got = heading(_smoothed(poses, fps))
+    lag = np.angle(np.exp(1j * (yaw - got)))
+    assert np.all(np.abs(np.angle(np.exp(1j * np.diff(got)))) < 2 * rate / fps)  # no jump at +-pi
+    assert np.all(lag[15:] > 0) and np.all(lag[15:] < 0.25)  # behind, by less than 0.17 s of the turn
+
+
+def test_smoother_takes_a_front_back_flip_at_once():
+    from treemocap.body import neutral_pose
+    from treemocap.mocap import heading, set_heading
+
+    base = neutral_pose(root_height_m=0.95)
+    poses = set_heading(np.repeat(base[None], 12, axis=0), np.r_[np.zeros(6), np.full(6, np.pi)])
+    got = heading(_smoothed(poses))
+    np.testing.assert_allclose(np.abs(np.angle(np.exp(1j * (got - heading(poses))))), 0.0, atol=1e-9)
+
+
+def test_tracker_without_smoothing_reports_each_frame_as_estimated(small_tree, shared_mocap):
+    cam, masks, _, _ = _sequence(shared_mocap, get_body("M04"))
+    raw = Tracker(small_tree, cam, TrackerConfig(smooth_hz=0.0))
+    smooth = Tracker(small_tree, cam, TrackerConfig())
+    moved = []
+    for i, m in enumerate(masks[:12]):
+        a, b = raw.process_mask(m, i, i / 30), smooth.process_mask(m, i, i / 30)
+        if i == 0:
+            np.testing.assert_allclose(a.joints_3d, b.joints_3d, atol=1e-6)
+        moved.append(np.abs(a.joints_3d - b.joints_3d).max())
+        np.testing.assert_allclose(b.joints_2d, cam.project(b.joints_3d), atol=1e-6)
+    assert max(moved) > 1e-3

@@ -967,10 +967,22 @@ def mask_distances(weights: FrameWeights | LevelWeights, level: int | None, mask
     h, w = lw.shape
     # the padded per-pixel cost W (1 - 2 S) is the prefix table's row differences
     cost = np.diff(lw.prefix, axis=1)[m + dy:m + dy + h, m + dx:m + dx + w]
-    n, px = len(masks), h * w
-    on = np.flatnonzero(masks)
-    acc = np.bincount(on // px, weights=cost.ravel()[on % px], minlength=n)
-    return (lw.constant + acc) / lw.window_area
+    return (lw.constant + _masked_sums(masks, cost)) / lw.window_area
+
+
+@numba.njit(cache=True)
+def _masked_sums(masks, cost):  # pragma: no cover - numba
+    # (N,) sums of cost (H, W) over each mask's pixels, in pixel order
+    n, h, w = masks.shape
+    out = np.zeros(n)
+    for i in range(n):
+        acc = 0.0
+        for v in range(h):
+            for u in range(w):
+                if masks[i, v, u]:
+                    acc += cost[v, u]
+        out[i] = acc
+    return out
 
 
 def distance_reference(

@@ -317,6 +317,8 @@ class Tracker:
         self._heights: list[float] = []  # standing heights of frames with the head on top
         self._seen_heights: list[float] = []  # of every measurable frame
         self._body = get_body(tree.body_id)
+        self._grids = [_grid(r) for r in config.offset_radius]  # offsets searched per level
+        self._size_grid = _grid(SIZE_OFFSET_RADIUS)
         self._smoother = PoseSmoother(config.smooth_hz, config.smooth_beta) if config.smooth_hz > 0 else None
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
@@ -421,7 +423,7 @@ class Tracker:
         nodes = self.filter.nodes[np.argsort(-self.filter.log_w, kind="stable")[:SIZE_NODES]]
         parents = np.unique(tree.levels[2].parent[nodes])
         scale = math.exp(self._log_scale)
-        grid = _grid(SIZE_OFFSET_RADIUS)
+        grid = self._size_grid
         scores = []
         for f in SIZE_FACTORS:
             G = self._ground_at(self._depth * f, u_med)
@@ -490,7 +492,7 @@ class Tracker:
         """The filter's likelihood callback for one frame; records each node's best offset."""
         tree = self.tree
         cfg = self.config
-        grids = [_grid(r) for r in cfg.offset_radius]
+        grids = self._grids
 
         def lik(level: int, nodes: np.ndarray) -> np.ndarray:
             runs = tree.levels[level].runs

@@ -136,10 +136,13 @@ MAX_TURN_RAD_S = math.radians(180.0)
 
 #: Output smoothing (:class:`PoseSmoother`): the speeds' own cutoff, Hz; the lever arm, m, that
 #: turns a rotation's rate into a speed for the cutoff's rise, and the root speed's weight in it
-#: (the root's depth is smoothed already); steps larger than the last two are taken as they come.
+#: (the root's depth is smoothed already); steps larger than the next two are taken as they
+#: come; for its first SMOOTH_WARMUP_S a fresh stream's cutoff is at least SMOOTH_WARMUP_HZ.
 SMOOTH_DERIVATIVE_HZ = 1.0
 SMOOTH_LEVER_M = 0.5
 SMOOTH_ROOT_GAIN = 10.0
+SMOOTH_WARMUP_S = 0.3
+SMOOTH_WARMUP_HZ = 4.0
 SMOOTH_RESET_RAD = math.radians(90.0)
 SMOOTH_RESET_M = 0.5
 
@@ -800,7 +803,8 @@ class PoseSmoother:
     rotations (along the shortest arc), so Euler angles that jump between equivalent values
     do not disturb them. A rotation that steps by more than :data:`SMOOTH_RESET_RAD` (a
     front/back flip, a relock), or a root that steps by more than :data:`SMOOTH_RESET_M`,
-    is taken as it comes.
+    is taken as it comes. A fresh stream (a new track, a relock after a loss) is followed
+    closely for its first :data:`SMOOTH_WARMUP_S`, whose estimates are the least sure.
 
     Parameters
     ----------
@@ -834,15 +838,19 @@ class PoseSmoother:
         rot = euler_zyx_to_matrix(pose[3:].reshape(-1, 3))
         dt = None if self._t is None else time_s - self._t
         if dt is None or not dt > 0.0 or np.linalg.norm(pose[:3] - self._root) > SMOOTH_RESET_M:
-            self._t, self._root, self._rot = float(time_s), pose[:3].copy(), rot
+            self._t, self._start, self._root, self._rot = float(time_s), float(time_s), pose[:3].copy(), rot
             self._root_speed, self._rate = np.zeros(3), np.zeros(len(rot))
             return pose.copy()
         a_d = float(self._alpha(SMOOTH_DERIVATIVE_HZ, dt))
         step = pose[:3] - self._root
         self._root_speed += a_d * (np.abs(step) / dt - self._root_speed)
-        cut = self.min_cutoff_hz + self.beta * SMOOTH_ROOT_GAIN * self._root_speed
+        # a fresh track (a relock) is followed closely at first: its first frames are the least sure
+        rest = self.min_cutoff_hz
+        if time_s - self._start < SMOOTH_WARMUP_S:
+            rest = max(rest, SMOOTH_WARMUP_HZ)
+        cut = rest + self.beta * SMOOTH_ROOT_GAIN * self._root_speed
         self._root = self._root + self._alpha(cut, dt) * step
-        _smooth_rotations(self._rot, rot, self._rate, a_d, dt, self.min_cutoff_hz,
+        _smooth_rotations(self._rot, rot, self._rate, a_d, dt, rest,
                           self.beta * SMOOTH_LEVER_M, SMOOTH_RESET_RAD)
         self._t = float(time_s)
         return np.concatenate([self._root, matrix_to_euler_zyx(self._rot).ravel()])

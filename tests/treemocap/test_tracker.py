@@ -306,3 +306,18 @@ def test_tracker_without_smoothing_reports_each_frame_as_estimated(small_tree, s
         moved.append(np.abs(a.joints_3d - b.joints_3d).max())
         np.testing.assert_allclose(b.joints_2d, cam.project(b.joints_3d), atol=1e-6)
     assert max(moved) > 1e-3
+
+
+def test_smoother_follows_a_fresh_track_closely_then_smooths():
+    from treemocap.body import neutral_pose
+    from treemocap.skeleton import angle_slice
+
+    a = neutral_pose(root_height_m=0.95)
+    b = a.copy()
+    b[angle_slice("RightArm")][0] += 0.5  # a 29-degree step of the right upper arm
+    ch = angle_slice("RightArm").start
+    def share(before: int) -> float:  # how far towards b, three frames after the step
+        poses = np.array([a] * before + [b] * 3)
+        return (_smoothed(poses)[-1, ch] - a[ch]) / 0.5
+    assert share(2) > 0.8  # within the first 0.3 s of the stream
+    assert share(60) < 0.6  # two seconds in: the rest cutoff

@@ -966,10 +966,28 @@ def median_column(mask: np.ndarray) -> float:
 
     Equal to ``np.median(np.nonzero(mask)[1])``, from the column counts.
     """
-    c = np.cumsum(mask.sum(axis=0))
-    n = int(c[-1])
-    lo, hi = np.searchsorted(c, [(n - 1) // 2, n // 2], side="right")
-    return 0.5 * float(lo + hi)
+    return _median_column(np.asarray(mask, bool))
+
+
+@numba.njit(cache=True)
+def _median_column(mask):  # pragma: no cover - numba
+    h, w = mask.shape
+    counts = np.zeros(w, np.int64)
+    for v in range(h):
+        for u in range(w):
+            if mask[v, u]:
+                counts[u] += 1
+    n = counts.sum()
+    # the columns of the ((n - 1) // 2)-th and (n // 2)-th pixels in column order
+    lo, hi, seen = -1, -1, 0
+    for u in range(w):
+        seen += counts[u]
+        if lo < 0 and seen > (n - 1) // 2:
+            lo = u
+        if seen > n // 2:
+            hi = u
+            break
+    return 0.5 * (lo + hi)
 
 
 def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0) -> np.ndarray:

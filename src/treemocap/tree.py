@@ -215,14 +215,34 @@ def foot_pixels(masks: np.ndarray) -> np.ndarray:
         ``(u, v)`` pixels, ``v`` at the bottom edge of the row; NaN for empty masks.
     """
     masks = np.asarray(masks, bool)
-    n, h, _ = masks.shape
-    good = masks.sum(axis=2) >= 2
-    has = good.any(axis=1)
-    vb = h - 1 - np.argmax(good[:, ::-1], axis=1)
+    if masks.ndim != 3:
+        raise ValueError(f"masks must be (N, H, W), got shape {masks.shape}")
+    return _foot_pixels(masks)
+
+
+@numba.njit(cache=True)
+def _foot_pixels(masks):  # pragma: no cover - numba
+    n, h, w = masks.shape
     out = np.full((n, 2), np.nan)
-    for i in np.flatnonzero(has):
-        cols = np.flatnonzero(masks[i, max(0, vb[i] - 3):vb[i] + 1].any(axis=0))
-        out[i] = 0.5 * (cols[0] + cols[-1]), vb[i] + 0.5
+    for i in range(n):
+        vb = -1
+        for v in range(h - 1, -1, -1):
+            count = 0
+            for u in range(w):
+                if masks[i, v, u]:
+                    count += 1
+            if count >= 2:
+                vb = v
+                break
+        if vb < 0:
+            continue
+        lo, hi = w, -1
+        for v in range(max(0, vb - 3), vb + 1):
+            for u in range(w):
+                if masks[i, v, u]:
+                    lo, hi = min(lo, u), max(hi, u)
+        out[i, 0] = 0.5 * (lo + hi)
+        out[i, 1] = vb + 0.5
     return out
 
 

@@ -818,7 +818,8 @@ def _targets(result: BenchResult) -> list[str]:
             ok = r.metrics.recovery_frames <= 5
             rec = r.metrics.recovery_frames
             relock = r.metrics.relock_frames
-            back = "" if relock is None else f"; back to the error before the loss after {_frames(relock)}"
+            back = ("" if relock is None else "; never back to the error before the loss" if relock == float("inf")
+                    else f"; back to the error before the loss after {_frames(relock)}")
             out.append(f"recovery after the forced loss in `{r.scene.name}`: {_frames(rec)} "
                        f"(target: under {ev.RECOVERED_M * 1e3:.0f} mm within 5 frames: {'met' if ok else 'not met'})"
                        + back)

@@ -93,3 +93,19 @@ def test_foot_pixels():
     m[0, 17, 3] = True  # a lone noise pixel is ignored
     assert np.allclose(foot_pixels(m)[0], [11.5, 14.5])
     assert np.isnan(foot_pixels(m)[1]).all()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_foot_pixels_match_their_definition(seed):
+    """The lowest row with two or more pixels; the middle of the columns it and three rows above cover."""
+    rng = np.random.default_rng(seed)
+    m = rng.random((60, 24, 32)) < rng.uniform(0.002, 0.3, (60, 1, 1))
+    got = foot_pixels(m)
+    for i in range(len(m)):
+        rows = np.flatnonzero(m[i].sum(axis=1) >= 2)
+        if rows.size == 0:
+            assert np.isnan(got[i]).all()
+            continue
+        v = rows[-1]
+        cols = np.flatnonzero(m[i, max(0, v - 3):v + 1].any(axis=0))
+        assert tuple(got[i]) == (0.5 * (cols[0] + cols[-1]), v + 0.5)

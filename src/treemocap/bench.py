@@ -751,10 +751,11 @@ def _overall(results: list, rendered: list) -> ev.Metrics:
     for r, scene in zip(results, rendered):
         pred3, pred2 = ev.read_estimates(r.poses, scene.n_frames)
         truth3, truth2 = _visible_truth(scene)
-        p3.append(pred3)
-        p2.append(pred2)
-        t3.append(truth3)
-        t2.append(truth2)
+        # an empty frame between scenes: no acceleration across their boundary
+        p3 += [pred3, np.full((1,) + pred3.shape[1:], np.nan)]
+        p2 += [pred2, np.full((1,) + pred2.shape[1:], np.nan)]
+        t3 += [truth3, np.full((1,) + truth3.shape[1:], np.nan)]
+        t2 += [truth2, np.full((1,) + truth2.shape[1:], np.nan)]
     return ev.evaluate(np.concatenate(p3), np.concatenate(t3), pred2=np.concatenate(p2), truth2=np.concatenate(t2))
 
 
@@ -769,7 +770,7 @@ def _f(v, fmt: str = ".0f") -> str:
 
 
 SCENE_COLUMNS = ("scene", "source", "body / tracked", "frames", "MPJPE mm", "PA-MPJPE mm", "2D px",
-                 "PCK@0.5head", "lost %", "front/back %", "recovery frames")
+                 "PCK@0.5head", "lost %", "accel err mm/f²", "front/back %", "recovery frames")
 
 
 def scene_rows(result: BenchResult) -> list[list[str]]:
@@ -779,11 +780,12 @@ def scene_rows(result: BenchResult) -> list[list[str]]:
         m, s = r.metrics, r.scene
         rows.append([s.name, s.source, f"{s.body} / {s.tracked_body}", str(m.frames), _f(m.mpjpe_mm),
                      _f(m.pa_mpjpe_mm), _f(m.error_2d_px, ".1f"), _f(m.pck, ".2f"), _f(100 * m.lost),
-                     _f(100 * m.front_back_ok), _f(m.recovery_frames)])
+                     _f(m.accel_mm, ".1f"), _f(100 * m.front_back_ok), _f(m.recovery_frames)])
     if result.overall is not None:
         m = result.overall
         rows.append(["**all**", "", "", str(m.frames), _f(m.mpjpe_mm), _f(m.pa_mpjpe_mm),
-                     _f(m.error_2d_px, ".1f"), _f(m.pck, ".2f"), _f(100 * m.lost), _f(100 * m.front_back_ok), ""])
+                     _f(m.error_2d_px, ".1f"), _f(m.pck, ".2f"), _f(100 * m.lost), _f(m.accel_mm, ".1f"),
+                     _f(100 * m.front_back_ok), ""])
     return rows
 
 
@@ -976,7 +978,9 @@ def _notes() -> list[str]:
         f"Every scene is rendered with a body other than the tracked one (tracked: {TRACKED_BODY}).",
         f"Lost: mean joint error over {ev.LOST_M * 1e3:.0f} mm or no estimate. PCK: joints within "
         f"{ev.PCK_FRACTION} head lengths (head length = twice neck-to-head-centre). Recovery: frames after "
-        f"the last hidden frame until the error is under {ev.RECOVERED_M * 1e3:.0f} mm (target 5).",
+        f"the last hidden frame until the error is under {ev.RECOVERED_M * 1e3:.0f} mm (target 5). "
+        "Accel err: mean over joints and frames of the difference between estimated and true joint "
+        "acceleration (x[f+1] - 2 x[f] + x[f-1], mm per frame^2 at 30 fps): the jitter the estimate adds.",
         "Figure 4 classes, on the mean error of elbows and wrists relative to the pelvis: "
         f"*fail* when over {FIG4_LOST_M * 1e3:.0f} mm (or no estimate) in more than "
         f"{FIG4_FAIL_FRACTION:.0%} of the last {FIG4_TAIL:.0%} of the frames; *success* when under "

@@ -84,6 +84,7 @@ class Metrics:
     front_back_ok: float  # fraction of frames whose facing is within 90 degrees of the truth
     recovery_frames: float | None  # frames after the last hidden frame until error < RECOVERED_M
     relock_frames: float | None = None  # ... until error is back to the median before the loss
+    accel_mm: float = float("nan")  # acceleration error, mm per frame^2 (see :func:`acceleration_error`)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -92,6 +93,32 @@ class Metrics:
 def per_frame_error(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """(F,) mean joint distance, metres (NaN where either is missing)."""
     return np.linalg.norm(pred - truth, axis=-1).mean(-1)
+
+
+def acceleration_error(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Per-frame acceleration error: how much jitter (or over-smoothing) the estimate adds.
+
+    The mean over joints of ``|a_pred - a_truth|``, with ``a[f] = x[f+1] - 2 x[f] + x[f-1]``
+    (metres per frame^2 at the sequence's frame rate), for frames whose neighbours and
+    themselves have both an estimate and a truth.
+
+    Parameters
+    ----------
+    pred, truth : (F, J, 3) float ndarray
+        Metres, NaN rows where missing.
+
+    Returns
+    -------
+    (F,) float64 ndarray
+        NaN at the ends and where a frame of the three is missing.
+    """
+    pred, truth = np.asarray(pred, np.float64), np.asarray(truth, np.float64)
+    out = np.full(len(pred), np.nan)
+    if len(pred) >= 3:
+        def acc(x):
+            return x[2:] - 2.0 * x[1:-1] + x[:-2]
+        out[1:-1] = np.linalg.norm(acc(pred) - acc(truth), axis=-1).mean(-1)
+    return out
 
 
 def evaluate(pred3: np.ndarray, truth3: np.ndarray, *, pred2: np.ndarray | None = None,
@@ -121,6 +148,8 @@ def evaluate(pred3: np.ndarray, truth3: np.ndarray, *, pred2: np.ndarray | None 
     pck = (joint_err[both] <= PCK_FRACTION * head[both, None]).mean() if both.any() else float("nan")
     lost = (~has_pred[has_truth] | (err[has_truth] > LOST_M)).mean() if n else float("nan")
     fb = ((facing(pred3[both]) * facing(truth3[both])).sum(-1) > 0).mean() if both.any() else float("nan")
+    accel = acceleration_error(pred3, truth3)
+    accel_mm = float(np.nanmean(accel) * 1e3) if np.isfinite(accel).any() else float("nan")
     rec = relock = None
     if hidden is not None and hidden.any():
         last = int(np.flatnonzero(hidden)[-1])
@@ -132,7 +161,7 @@ def evaluate(pred3: np.ndarray, truth3: np.ndarray, *, pred2: np.ndarray | None 
     return Metrics(n, float(both.sum() / max(n, 1)), float(np.nanmean(err[both]) * 1e3) if both.any() else float("nan"),
                    float(np.mean(pa) * 1e3) if pa else float("nan"),
                    float(np.nanmedian(err[both]) * 1e3) if both.any() else float("nan"),
-                   float(e2), float(pck), float(lost), float(fb), rec, relock)
+                   float(e2), float(pck), float(lost), float(fb), rec, relock, accel_mm)
 
 
 def _frames_until(err: np.ndarray, has_pred: np.ndarray, after: np.ndarray, last: int, level: float) -> float:
@@ -154,4 +183,5 @@ def metrics_line(m: Metrics) -> str:
     rec = "" if m.recovery_frames is None else f", recovery {m.recovery_frames:.0f} frames"
     return (f"MPJPE {m.mpjpe_mm:.0f} mm (PA {m.pa_mpjpe_mm:.0f} mm, median {m.median_mm:.0f} mm), "
             f"2D {m.error_2d_px:.1f} px, PCK@0.5head {m.pck:.2f}, lost {100 * m.lost:.0f}% of "
-            f"{m.frames} frames, front/back right {100 * m.front_back_ok:.0f}%{rec}")
+            f"{m.frames} frames, front/back right {100 * m.front_back_ok:.0f}%, "
+            f"acceleration error {m.accel_mm:.1f} mm/frame^2{rec}")

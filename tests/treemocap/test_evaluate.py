@@ -50,3 +50,15 @@ def test_recovery_is_none_without_a_loss_and_inf_when_never():
     pred[0] = truth[0]
     m = ev.evaluate(pred, truth, hidden=hidden)
     assert m.recovery_frames == float("inf") and m.relock_frames == float("inf")
+
+
+def test_acceleration_error_of_a_one_frame_jump():
+    truth = _standing(10) + (0.02 * np.arange(10))[:, None, None] * [1.0, 0.0, 0.0]  # steady walk
+    pred = truth.copy()
+    pred[5] += [0.01, 0.0, 0.0]  # one frame 10 mm off: accelerations +10, -20, +10 mm/frame^2
+    a = ev.acceleration_error(pred, truth)
+    assert np.isnan(a[0]) and np.isnan(a[-1])
+    np.testing.assert_allclose(a[1:-1] * 1e3, [0, 0, 0, 10, 20, 10, 0, 0], atol=1e-9)
+    assert np.isclose(ev.evaluate(pred, truth).accel_mm, 40 / 8)
+    pred[7] = np.nan  # frames 6, 7 and 8 lose their acceleration
+    assert np.isclose(ev.evaluate(pred, truth).accel_mm, 30 / 5)

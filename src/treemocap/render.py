@@ -462,29 +462,36 @@ def outline_hidden_parts(labels: np.ndarray, *, min_share: float = 0.2) -> np.nd
     lab = lab.reshape((1,) + lab.shape) if single else lab
     if lab.ndim != 3:
         raise ValueError(f"labels must have shape (N, H, W) or (H, W), got {np.shape(labels)}")
-    rows, cols = np.flatnonzero(lab.any(axis=(0, 2))), np.flatnonzero(lab.any(axis=(0, 1)))
-    if rows.size:  # only the bounding box matters; the image border counts as outside
-        lab = lab[:, rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
-    pad = np.pad(lab, ((0, 0), (1, 1), (1, 1)))
-    centre = pad[:, 1:-1, 1:-1]
-    neighbours = (pad[:, :-2, 1:-1], pad[:, 2:, 1:-1], pad[:, 1:-1, :-2], pad[:, 1:-1, 2:])
-    edge = np.zeros(lab.shape, bool)
-    outline = np.zeros(lab.shape, bool)
-    for nb in neighbours:
-        edge |= nb != centre
-        outline |= nb == 0
-    edge &= centre > 0
-    outline &= centre > 0
-    n = lab.shape[0]
-    base = (N_PARTS + 1) * np.arange(n)[:, None]
-
-    def count(sel: np.ndarray) -> np.ndarray:
-        keys = (np.where(sel, lab, 0).reshape(n, -1).astype(np.int64) + base).ravel()
-        return np.bincount(keys, minlength=n * (N_PARTS + 1)).reshape(n, N_PARTS + 1)[:, 1:]
-
-    e, o = count(edge), count(outline)
+    counts = _edge_counts(np.ascontiguousarray(lab, dtype=np.uint8), N_PARTS)
+    e, o = counts[:, 1:, 0], counts[:, 1:, 1]
     hidden = (e == 0) | (o < min_share * e)
     return hidden[0] if single else hidden
+
+
+@numba.njit(cache=True)
+def _edge_counts(lab, n_parts):  # pragma: no cover - numba
+    # (N, n_parts + 1, 2): per label, its edge pixels (a 4-neighbour of another label) and
+    # those on the outline (a 4-neighbour that is background or beyond the image)
+    n, h, w = lab.shape
+    out = np.zeros((n, n_parts + 1, 2), np.int64)
+    for i in range(n):
+        for v in range(h):
+            for u in range(w):
+                c = lab[i, v, u]
+                if c == 0:
+                    continue
+                edge = outline = False
+                for k in range(4):
+                    vv = v + (k == 0) - (k == 1)
+                    uu = u + (k == 2) - (k == 3)
+                    nb = lab[i, vv, uu] if 0 <= vv < h and 0 <= uu < w else 0
+                    edge |= nb != c
+                    outline |= nb == 0
+                if edge:
+                    out[i, c, 0] += 1
+                if outline:
+                    out[i, c, 1] += 1
+    return out
 
 
 #: Display colours (BGR, uint8) of the labels 0..14 for sheets and overlays.

@@ -137,12 +137,11 @@ MAX_TURN_RAD_S = math.radians(180.0)
 #: Output smoothing (:class:`PoseSmoother`): the speeds' own cutoff, Hz; the lever arm, m, that
 #: turns a rotation's rate into a speed for the cutoff's rise, and the root speed's weight in it
 #: (the root's depth is smoothed already); steps larger than the next two are taken as they
-#: come; for its first SMOOTH_WARMUP_S a fresh stream's cutoff is at least SMOOTH_WARMUP_HZ.
+#: come; for its first SMOOTH_WARMUP_S a fresh stream passes unchanged (its speeds are tracked).
 SMOOTH_DERIVATIVE_HZ = 1.0
 SMOOTH_LEVER_M = 0.5
 SMOOTH_ROOT_GAIN = 10.0
 SMOOTH_WARMUP_S = 0.3
-SMOOTH_WARMUP_HZ = 4.0
 SMOOTH_RESET_RAD = math.radians(90.0)
 SMOOTH_RESET_M = 0.5
 
@@ -803,8 +802,8 @@ class PoseSmoother:
     rotations (along the shortest arc), so Euler angles that jump between equivalent values
     do not disturb them. A rotation that steps by more than :data:`SMOOTH_RESET_RAD` (a
     front/back flip, a relock), or a root that steps by more than :data:`SMOOTH_RESET_M`,
-    is taken as it comes. A fresh stream (a new track, a relock after a loss) is followed
-    closely for its first :data:`SMOOTH_WARMUP_S`, whose estimates are the least sure.
+    is taken as it comes. A fresh stream (a new track, a relock after a loss) has no past to
+    smooth with: its first :data:`SMOOTH_WARMUP_S` pass unchanged, the speeds tracked from them.
 
     Parameters
     ----------
@@ -844,10 +843,8 @@ class PoseSmoother:
         a_d = float(self._alpha(SMOOTH_DERIVATIVE_HZ, dt))
         step = pose[:3] - self._root
         self._root_speed += a_d * (np.abs(step) / dt - self._root_speed)
-        # a fresh track (a relock) is followed closely at first: its first frames are the least sure
-        rest = self.min_cutoff_hz
-        if time_s - self._start < SMOOTH_WARMUP_S:
-            rest = max(rest, SMOOTH_WARMUP_HZ)
+        # a fresh track (a relock) has no past to smooth with: its first estimates pass as they are
+        rest = self.min_cutoff_hz if time_s - self._start >= SMOOTH_WARMUP_S else math.inf
         cut = rest + self.beta * SMOOTH_ROOT_GAIN * self._root_speed
         self._root = self._root + self._alpha(cut, dt) * step
         _smooth_rotations(self._rot, rot, self._rate, a_d, dt, rest,

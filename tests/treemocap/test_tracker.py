@@ -308,7 +308,7 @@ def test_tracker_without_smoothing_reports_each_frame_as_estimated(small_tree, s
     assert max(moved) > 1e-3
 
 
-def test_smoother_follows_a_fresh_track_closely_then_smooths():
+def test_smoother_passes_a_fresh_track_then_smooths():
     from treemocap.body import neutral_pose
     from treemocap.skeleton import angle_slice
 
@@ -319,5 +319,5 @@ def test_smoother_follows_a_fresh_track_closely_then_smooths():
     def share(before: int) -> float:  # how far towards b, three frames after the step
         poses = np.array([a] * before + [b] * 3)
         return (_smoothed(poses)[-1, ch] - a[ch]) / 0.5
-    assert share(2) > 0.8  # within the first 0.3 s of the stream
+    assert share(2) == pytest.approx(1.0)  # within the first 0.3 s of the stream: as estimated
     assert share(60) < 0.6  # two seconds in: the rest cutoff

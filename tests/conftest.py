@@ -60,3 +60,16 @@ def small_tree(small_database):
 
     return build_tree(get_body("M04"), default_camera(), database=small_database,
                       config=TreeConfig(thresholds=(0.02, 0.012, 0.005)))
+
+
+@pytest.fixture
+def jittered_poses():
+    """``make(body, n, seed)``: (n, 78) standing poses of ``body`` with every angle jittered (sd 0.3 rad)."""
+    from treemocap.body import neutral_pose
+
+    def make(body, n: int, seed: int) -> np.ndarray:
+        p = np.repeat(neutral_pose(root_height_m=body.root_height_m)[None], n, axis=0)
+        p[:, 3:] += np.random.default_rng(seed).normal(0.0, 0.3, (n, 75))
+        return p
+
+    return make

@@ -283,15 +283,13 @@ def test_outline_hidden_parts_include_an_arm_in_front_of_the_body():
     assert outline_hidden_parts(np.zeros((8, 8), np.uint8)).all()
 
 
-def test_coverage_bits_are_the_groups_silhouettes():
+def test_coverage_bits_are_the_groups_silhouettes(jittered_poses):
     from treemocap.render import render_coverage
 
     body = get_body("M04")
     cam = default_camera(160, 120)
-    rng = np.random.default_rng(2)
-    p = np.repeat(neutral_pose(root_height_m=body.root_height_m)[None], 3, axis=0)
-    p[:, 3:] += rng.normal(0.0, 0.3, (3, 75))
-    group = rng.random(body.n_triangles) < 0.5
+    p = jittered_poses(body, 3, seed=2)
+    group = np.random.default_rng(2).random(body.n_triangles) < 0.5
     cover = render_coverage(body, p, cam, np.where(group, 1, 2).astype(np.uint8))
     assert set(np.unique(cover)) <= {0, 1, 2, 3} and (cover == 3).any()
     assert np.array_equal(cover != 0, render_silhouettes(body, p, cam))

@@ -143,18 +143,15 @@ def test_scale_of_a_small_subject_is_measured(small_tree, shared_mocap):
     assert r.scale == pytest.approx(child.height_m / get_body("M04").height_m, rel=0.05)
 
 
-def test_limb_and_rest_render_the_same_body():
+def test_limb_and_rest_render_the_same_body(jittered_poses):
     """The limb refinement renders a limb apart from the rest: together they are the body."""
-    from treemocap.body import neutral_pose
     from treemocap.render import render_coverage
     from treemocap.skeleton import angle_slice
     from treemocap.tracker import LIMBS, _group_bits, _moves_with, _submesh
 
     body = get_body("W06")
     cam = default_camera(160, 120)
-    rng = np.random.default_rng(5)
-    p = np.repeat(neutral_pose(root_height_m=body.root_height_m)[None], 6, axis=0)
-    p[:, 3:] += rng.normal(0.0, 0.3, (6, 75))
+    p = jittered_poses(body, 6, seed=5)
     whole = render_silhouettes(body, p, cam)
     moving = [_moves_with(body, joints[0]) for joints in LIMBS.values()]
     cover = render_coverage(body, p, cam, _group_bits([~m for m in moving]))

@@ -12,7 +12,7 @@ import numpy as np
 from .body import BodyModel
 from .bvh import write_bvh
 from .camera import Camera
-from .skeleton import CONTRACT_NAMES, POSE_DIM
+from .skeleton import CONTRACT_NAMES, POSE_DIM, continuous_euler
 
 #: Contract-joint pairs drawn as bones in overlays.
 BONES = (("pelvis", "neck"), ("neck", "head"), ("neck", "left_shoulder"), ("neck", "right_shoulder"),
@@ -93,7 +93,8 @@ class BvhCollector:
             # no person was ever found: a valid file in the rest pose
             self.poses = [np.zeros(POSE_DIM)] * max(1, self._pending)
         scale = self.scales[-1] if self.scales else 1.0
-        write_bvh(self.path, self.body.skeleton.scaled(scale), np.stack(self.poses), frame_time=1.0 / self.fps)
+        write_bvh(self.path, self.body.skeleton.scaled(scale), continuous_euler(np.stack(self.poses)),
+                  frame_time=1.0 / self.fps)
 
 
 def draw_overlay(frame: np.ndarray, result, body: BodyModel | None, camera: Camera, *,

@@ -331,6 +331,54 @@ def wrap_angles(a: np.ndarray) -> np.ndarray:
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def continuous_euler(poses: np.ndarray) -> np.ndarray:
+    """The same rotations with Euler angles that change as little as possible between frames.
+
+    Each joint's (z, y, x) of a frame is replaced by whichever of its two equivalent triples,
+    ``(z, y, x)`` or ``(z + pi, pi - y, x + pi)``, each angle shifted by whole turns, lies
+    nearest the previous frame's: a turn through 180 degrees or past y = +-90 degrees then
+    keeps its curves smooth in an animation tool (no spins when keys are interpolated).
+
+    Parameters
+    ----------
+    poses : (F, 78) float ndarray
+        Frames in order, radians.
+
+    Returns
+    -------
+    (F, 78) float64 ndarray
+        Same root positions and joint rotations; angles no longer wrapped.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != POSE_DIM:
+        raise ValueError(f"poses must have shape (F, {POSE_DIM}), got {p.shape}")
+    ang = np.ascontiguousarray(p[:, 3:]).reshape(len(p), N_ROT, 3)
+    _continuous_euler(ang)
+    return np.concatenate([p[:, :3], ang.reshape(len(p), -1)], axis=1)
+
+
+@numba.njit(cache=True)
+def _continuous_euler(ang):  # pragma: no cover - numba
+    # in place over (F, J, 3) (z, y, x) angles
+    two_pi = 2.0 * np.pi
+    for f in range(1, ang.shape[0]):
+        for j in range(ang.shape[1]):
+            best = np.inf
+            bz = by = bx = 0.0
+            for alt in range(2):
+                z, y, x = ang[f, j, 0], ang[f, j, 1], ang[f, j, 2]
+                if alt:
+                    z, y, x = z + np.pi, np.pi - y, x + np.pi
+                pz, py, px = ang[f - 1, j, 0], ang[f - 1, j, 1], ang[f - 1, j, 2]
+                z -= two_pi * np.round((z - pz) / two_pi)
+                y -= two_pi * np.round((y - py) / two_pi)
+                x -= two_pi * np.round((x - px) / two_pi)
+                cost = abs(z - pz) + abs(y - py) + abs(x - px)
+                if cost < best:
+                    best, bz, by, bx = cost, z, y, x
+            ang[f, j, 0], ang[f, j, 1], ang[f, j, 2] = bz, by, bx
+
+
 def rest_pose() -> np.ndarray:
     """(78,) float64 zero pose: root at the origin, every joint angle zero."""
     return np.zeros(POSE_DIM)

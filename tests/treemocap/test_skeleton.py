@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -109,3 +109,24 @@ def test_mirror_tables_pair_left_with_right():
     assert NAMES[MIRROR_POINTS[NAMES.index("Head")]] == "Head"
     assert CONTRACT_NAMES[MIRROR_CONTRACT[CONTRACT_NAMES.index("left_knee")]] == "right_knee"
     assert (MIRROR_POINTS[MIRROR_POINTS] == np.arange(N_POINTS)).all()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_continuous_euler_keeps_rotations_and_makes_curves_smooth(seed):
+    from treemocap.skeleton import continuous_euler, euler_zyx_to_matrix, matrix_to_euler_zyx, wrap_angles
+
+    rng = np.random.default_rng(seed)
+    # a smooth motion of every joint, through +-180 degrees and past y = +-90 degrees
+    t = np.linspace(0.0, 1.0, 60)[:, None]
+    smooth = rng.uniform(-3, 3, 75) + rng.uniform(-6, 6, 75) * t
+    poses = np.zeros((60, POSE_DIM))
+    poses[:, :3] = rng.normal(size=3)
+    # as a tracker reports them: each frame's principal Euler triple
+    poses[:, 3:] = matrix_to_euler_zyx(euler_zyx_to_matrix(smooth.reshape(60, 25, 3))).reshape(60, -1)
+    out = continuous_euler(poses)
+    np.testing.assert_array_equal(out[:, :3], poses[:, :3])
+    np.testing.assert_allclose(euler_zyx_to_matrix(out[:, 3:].reshape(60, 25, 3)),
+                               euler_zyx_to_matrix(poses[:, 3:].reshape(60, 25, 3)), atol=1e-9)
+    assert np.abs(np.diff(out[:, 3:], axis=0)).max() <= np.abs(wrap_angles(np.diff(poses[:, 3:], axis=0))).max() + 1e-9
+    assert np.abs(np.diff(out[:, 3:], axis=0)).max() < 1.0  # no jump of a whole or half turn

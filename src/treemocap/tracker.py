@@ -136,8 +136,8 @@ MAX_TURN_RAD_S = math.radians(180.0)
 
 #: Output smoothing (:class:`PoseSmoother`): the speeds' own cutoff, Hz; the lever arm, m, that
 #: turns a rotation's rate into a speed for the cutoff's rise, and the root speed's weight in it
-#: (the root's depth is smoothed already); steps larger than the next two are taken as they
-#: come; for its first SMOOTH_WARMUP_S a fresh stream passes unchanged (its speeds are tracked).
+#: (the root's depth is smoothed already); larger steps than the next two are jumps, taken a
+#: frame late if they last; for its first SMOOTH_WARMUP_S a fresh stream passes unchanged.
 SMOOTH_DERIVATIVE_HZ = 1.0
 SMOOTH_LEVER_M = 0.5
 SMOOTH_ROOT_GAIN = 10.0
@@ -800,9 +800,10 @@ class PoseSmoother:
     :data:`SMOOTH_LEVER_M`. A still subject's jitter goes, a fast swing is followed with little
     lag, and the filter is causal: live output keeps its latency. Rotations are filtered as
     rotations (along the shortest arc), so Euler angles that jump between equivalent values
-    do not disturb them. A rotation that steps by more than :data:`SMOOTH_RESET_RAD` (a
-    front/back flip, a relock), or a root that steps by more than :data:`SMOOTH_RESET_M`,
-    is taken as it comes. A fresh stream (a new track, a relock after a loss) has no past to
+    do not disturb them. A rotation that steps by more than :data:`SMOOTH_RESET_RAD` is held
+    for one frame and taken as it comes when the next frame still has it (a front/back
+    flip), dropped when not (one frame's estimate turned round); a root that steps by more
+    than :data:`SMOOTH_RESET_M` restarts the filter. A fresh stream (a new track, a relock after a loss) has no past to
     smooth with: its first :data:`SMOOTH_WARMUP_S` pass unchanged, the speeds tracked from them.
 
     Parameters
@@ -838,7 +839,7 @@ class PoseSmoother:
         dt = None if self._t is None else time_s - self._t
         if dt is None or not dt > 0.0 or np.linalg.norm(pose[:3] - self._root) > SMOOTH_RESET_M:
             self._t, self._start, self._root, self._rot = float(time_s), float(time_s), pose[:3].copy(), rot
-            self._root_speed, self._rate = np.zeros(3), np.zeros(len(rot))
+            self._root_speed, self._rate, self._held = np.zeros(3), np.zeros(len(rot)), np.zeros(len(rot), bool)
             return pose.copy()
         a_d = float(self._alpha(SMOOTH_DERIVATIVE_HZ, dt))
         step = pose[:3] - self._root
@@ -847,23 +848,28 @@ class PoseSmoother:
         rest = self.min_cutoff_hz if time_s - self._start >= SMOOTH_WARMUP_S else math.inf
         cut = rest + self.beta * SMOOTH_ROOT_GAIN * self._root_speed
         self._root = self._root + self._alpha(cut, dt) * step
-        _smooth_rotations(self._rot, rot, self._rate, a_d, dt, rest,
+        _smooth_rotations(self._rot, rot, self._rate, self._held, a_d, dt, rest,
                           self.beta * SMOOTH_LEVER_M, SMOOTH_RESET_RAD)
         self._t = float(time_s)
         return np.concatenate([self._root, matrix_to_euler_zyx(self._rot).ravel()])
 
 
 @numba.njit(cache=True)
-def _smooth_rotations(rot, new, rate, a_d, dt, min_cutoff, gain, reset):  # pragma: no cover - numba
-    """One 1-euro step of (J, 3, 3) rotations ``rot`` towards ``new``, in place (``rate``: rad/s)."""
+def _smooth_rotations(rot, new, rate, held, a_d, dt, min_cutoff, gain, reset):  # pragma: no cover - numba
+    """One 1-euro step of (J, 3, 3) rotations ``rot`` towards ``new``, in place (``rate``: rad/s;
+    ``held``: a jump seen in the last frame and not yet taken)."""
     for j in range(rot.shape[0]):
         r = rot[j].T @ new[j]  # from the smoothed rotation to the new one
         c = min(max(0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0), -1.0), 1.0)
         theta = math.acos(c)
         if theta > reset:
-            rot[j] = new[j]
-            rate[j] = 0.0
+            # a jump: held for one frame, taken if the next frame still has it (a flip, not a glitch)
+            if held[j]:
+                rot[j] = new[j]
+                rate[j] = 0.0
+            held[j] = not held[j]
             continue
+        held[j] = False
         rate[j] += a_d * (theta / dt - rate[j])
         if theta < 1e-12:
             continue

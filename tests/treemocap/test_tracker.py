@@ -281,14 +281,19 @@ def test_smoother_follows_a_steady_turn_through_180_degrees():
     assert np.all(lag[15:] > 0) and np.all(lag[15:] < 0.25)  # behind, by less than 0.17 s of the turn
 
 
-def test_smoother_takes_a_front_back_flip_at_once():
+def test_smoother_takes_a_lasting_flip_a_frame_late_and_drops_a_glitch():
     from treemocap.body import neutral_pose
     from treemocap.mocap import heading, set_heading
 
     base = neutral_pose(root_height_m=0.95)
-    poses = set_heading(np.repeat(base[None], 12, axis=0), np.r_[np.zeros(6), np.full(6, np.pi)])
-    got = heading(_smoothed(poses))
-    np.testing.assert_allclose(np.abs(np.angle(np.exp(1j * (got - heading(poses))))), 0.0, atol=1e-9)
+    def smoothed_heading(yaw):
+        got = heading(_smoothed(set_heading(np.repeat(base[None], len(yaw), axis=0), yaw)))
+        return np.abs(np.angle(np.exp(1j * got)))
+    flip = np.r_[np.zeros(16), np.full(6, np.pi)]  # a front/back flip after the warm-up
+    np.testing.assert_allclose(smoothed_heading(flip), np.r_[np.zeros(17), np.full(5, np.pi)], atol=1e-9)
+    glitch = np.zeros(22)
+    glitch[16] = np.pi  # one frame's estimate turned round
+    np.testing.assert_allclose(smoothed_heading(glitch), 0.0, atol=1e-9)
 
 
 def test_tracker_without_smoothing_reports_each_frame_as_estimated(small_tree, shared_mocap):

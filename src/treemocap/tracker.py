@@ -825,11 +825,6 @@ class PoseSmoother:
         """Forget the stream: the next pose passes unchanged."""
         self._t: float | None = None
 
-    @staticmethod
-    def _alpha(cutoff_hz: np.ndarray | float, dt: float) -> np.ndarray | float:
-        tau = 1.0 / (2.0 * math.pi * np.asarray(cutoff_hz))
-        return 1.0 / (1.0 + tau / dt)
-
     def __call__(self, pose: np.ndarray, time_s: float) -> np.ndarray:
         """The smoothed (78,) float64 pose (metres, radians) for ``pose`` seen at ``time_s``."""
         pose = np.asarray(pose, np.float64)
@@ -841,17 +836,23 @@ class PoseSmoother:
             self._t, self._start, self._root, self._rot = float(time_s), float(time_s), pose[:3].copy(), rot
             self._root_speed, self._rate, self._held = np.zeros(3), np.zeros(len(rot)), np.zeros(len(rot), bool)
             return pose.copy()
-        a_d = float(self._alpha(SMOOTH_DERIVATIVE_HZ, dt))
+        a_d = _smoothing_factor(SMOOTH_DERIVATIVE_HZ, dt)
         step = pose[:3] - self._root
         self._root_speed += a_d * (np.abs(step) / dt - self._root_speed)
         # a fresh track (a relock) has no past to smooth with: its first estimates pass as they are
         rest = self.min_cutoff_hz if time_s - self._start >= SMOOTH_WARMUP_S else math.inf
         cut = rest + self.beta * SMOOTH_ROOT_GAIN * self._root_speed
-        self._root = self._root + self._alpha(cut, dt) * step
+        self._root = self._root + _smoothing_factor(cut, dt) * step
         _smooth_rotations(self._rot, rot, self._rate, self._held, a_d, dt, rest,
                           self.beta * SMOOTH_LEVER_M, SMOOTH_RESET_RAD)
         self._t = float(time_s)
         return np.concatenate([self._root, matrix_to_euler_zyx(self._rot).ravel()])
+
+
+@numba.njit(cache=True)
+def _smoothing_factor(cutoff_hz, dt):  # pragma: no cover - numba
+    """Share of a new sample a first-order low-pass at ``cutoff_hz`` takes after ``dt`` s (1 at inf)."""
+    return 1.0 / (1.0 + 1.0 / (2.0 * math.pi * cutoff_hz * dt))
 
 
 @numba.njit(cache=True)
@@ -873,7 +874,7 @@ def _smooth_rotations(rot, new, rate, held, a_d, dt, min_cutoff, gain, reset):  
         rate[j] += a_d * (theta / dt - rate[j])
         if theta < 1e-12:
             continue
-        a = 1.0 / (1.0 + 1.0 / (2.0 * math.pi * (min_cutoff + gain * rate[j]) * dt))
+        a = _smoothing_factor(min_cutoff + gain * rate[j], dt)
         s = 2.0 * math.sin(theta)
         kx, ky, kz = (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s
         phi = a * theta

@@ -102,6 +102,7 @@ FIG4_FAIL_FRACTION = 0.30
 FIG4_TAIL = 0.5
 FIG4_CLASSES = ("success", "error", "fail")
 ARM_JOINTS = ("left_elbow", "left_wrist", "right_elbow", "right_wrist")
+_ARM = [CONTRACT_NAMES.index(n) for n in ARM_JOINTS]
 
 #: Quick mode (tests, trying it out): frames per scene, Figure 4 runs and their frames.
 QUICK_FRAMES = 40
@@ -257,10 +258,9 @@ def arm_errors(pred3: np.ndarray, truth3: np.ndarray) -> np.ndarray:
     (F,) float64 ndarray
         Metres; NaN where either is missing.
     """
-    idx = [CONTRACT_NAMES.index(n) for n in ARM_JOINTS]
     pelvis = CONTRACT_NAMES.index("pelvis")
-    p = pred3[:, idx] - pred3[:, pelvis:pelvis + 1]
-    t = truth3[:, idx] - truth3[:, pelvis:pelvis + 1]
+    p = pred3[:, _ARM] - pred3[:, pelvis:pelvis + 1]
+    t = truth3[:, _ARM] - truth3[:, pelvis:pelvis + 1]
     return np.linalg.norm(p - t, axis=-1).mean(-1)
 
 
@@ -534,7 +534,6 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
     from .synth import load_scene
 
     tree = load_tree(tree_path)
-    arm = [CONTRACT_NAMES.index(n) for n in ARM_JOINTS]
     out = []
     for d in scene_dirs:
         scene = load_scene(d)
@@ -551,7 +550,7 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
                 if r.joints_3d is not None:
                     pred[i], pred2[i] = r.joints_3d, r.joints_2d
             err = arm_errors(pred, truth3)[has_truth]
-            err2 = np.linalg.norm(pred2[:, arm] - truth2[:, arm], axis=-1).mean(-1)[has_truth]
+            err2 = np.linalg.norm(pred2[:, _ARM] - truth2[:, _ARM], axis=-1).mean(-1)[has_truth]
             out.append({"scene": d, "config": label, "class": classify_arm_run(err),
                         "arm_error_mm": float(np.nanmean(err) * 1e3) if np.isfinite(err).any() else float("nan"),
                         "arm_error_px": float(np.nanmean(err2)) if np.isfinite(err2).any() else float("nan")})
@@ -752,10 +751,8 @@ def _overall(results: list, rendered: list) -> ev.Metrics:
         pred3, pred2 = ev.read_estimates(r.poses, scene.n_frames)
         truth3, truth2 = _visible_truth(scene)
         # an empty frame between scenes: no acceleration across their boundary
-        p3 += [pred3, np.full((1,) + pred3.shape[1:], np.nan)]
-        p2 += [pred2, np.full((1,) + pred2.shape[1:], np.nan)]
-        t3 += [truth3, np.full((1,) + truth3.shape[1:], np.nan)]
-        t2 += [truth2, np.full((1,) + truth2.shape[1:], np.nan)]
+        for acc, a in zip((p3, p2, t3, t2), (pred3, pred2, truth3, truth2)):
+            acc += [a, np.full((1,) + a.shape[1:], np.nan)]
     return ev.evaluate(np.concatenate(p3), np.concatenate(t3), pred2=np.concatenate(p2), truth2=np.concatenate(t2))
 
 

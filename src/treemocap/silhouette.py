@@ -829,8 +829,9 @@ def _distances(prefix, constant, inv_area, margin, offsets, row, start, end, ind
     flat = prefix.ravel()
     stride = prefix.shape[1]
     longest = 0
-    for a in range(indices.size):
-        longest = max(longest, offsets[indices[a] + 1] - offsets[indices[a]])
+    if K > 1:
+        for a in range(indices.size):
+            longest = max(longest, offsets[indices[a] + 1] - offsets[indices[a]])
     # a silhouette's runs as flat-table positions, once for all its offsets
     ls = np.empty(longest, np.int64)
     le = np.empty(longest, np.int64)

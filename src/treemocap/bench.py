@@ -405,8 +405,10 @@ def _own_peak_mb() -> float:
 # --- scenes -------------------------------------------------------------------------------
 
 def _stamp(spec) -> dict:
-    return json.loads(json.dumps({"version": SCENE_STAMP_VERSION, "kind": type(spec).__name__,
-                                  "spec": asdict(spec)}))
+    from .synth import SCENE_VERSION
+
+    return json.loads(json.dumps({"version": SCENE_STAMP_VERSION, "synth": SCENE_VERSION,
+                                  "kind": type(spec).__name__, "spec": asdict(spec)}))
 
 
 def prepare_scene(spec: BenchScene | Fig4Run, folder: str | Path, *, mocap_dir: str | Path | None = None,

@@ -641,11 +641,24 @@ def mesh_floor(body: BodyModel, poses: np.ndarray, *, batch: int = 2048) -> np.n
 
 
 def put_on_floor(body: BodyModel, poses: np.ndarray, *, per_frame: bool,
-                 percentile: float = 2.0) -> np.ndarray:
+                 percentile: float = 2.0, window: int | None = None) -> np.ndarray:
     """Poses shifted vertically so the mesh stands on y = 0.
 
-    Per frame (each pose's lowest vertex on the floor), or once for a whole motion by a low
-    percentile of the per-frame lowest vertices (so jumps stay jumps).
+    Per frame (each pose's lowest vertex on the floor), or for a whole motion so that jumps
+    stay jumps: with ``window``, by a height that follows the lowest vertex's slow drift (a
+    morphological opening over ``window`` frames, then a Gaussian of a quarter of it), so a
+    clip whose capture floor was not level still walks on y = 0 and only flights shorter than
+    ``window`` leave it; without, by one shift, a low ``percentile`` of the lowest vertices.
+
+    Parameters
+    ----------
+    body : BodyModel
+    poses : (N, 78) float ndarray
+    per_frame : bool
+    percentile : float
+        For one shift per motion, in percent.
+    window : int or None
+        Frames of the drifting floor (>= 1); None = one shift.
 
     Returns
     -------
@@ -653,5 +666,19 @@ def put_on_floor(body: BodyModel, poses: np.ndarray, *, per_frame: bool,
     """
     p = np.array(poses, dtype=np.float64, ndmin=2)
     low = mesh_floor(body, p)
-    p[:, 1] -= low if per_frame else np.percentile(low, percentile)
+    if per_frame:
+        p[:, 1] -= low
+    elif window is None:
+        p[:, 1] -= np.percentile(low, percentile)
+    else:
+        if window < 1:
+            raise ValueError(f"window must be >= 1 frame, got {window}")
+        from scipy.ndimage import gaussian_filter1d, grey_opening
+
+        # Point-symmetric padding continues a drift past the ends instead of flattening it.
+        pad = min(window, len(low) - 1)
+        floor = grey_opening(np.pad(low, pad, mode="reflect", reflect_type="odd"), size=window)
+        if window > 1:
+            floor = gaussian_filter1d(floor, window / 4.0)
+        p[:, 1] -= floor[pad:pad + len(low)]
     return p

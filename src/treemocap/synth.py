@@ -28,7 +28,9 @@ above (the ``mocap.heading`` sense: with the default camera, 90 turns the subjec
 world +x, the image's right, so a forward walk crosses the image to the right). Last, the
 whole motion is shifted so that its first root position is at ``offset = (x, z)`` (world
 metres). The motion's own translation is kept: a walk may leave the image, and such frames
-are frames without a person (``visible: false``).
+are frames without a person (``visible: false``). Then the body's soles are put on y = 0,
+frame by frame as the motion's lowest vertex drifts over ``GROUND_WINDOW_S`` (CMU capture
+floors are not level: clips drift up to 11 cm above their first steps), keeping brief flights.
 
 Time: scene frame ``i`` is at ``time_s = i / fps``; clips are subsampled from 120 fps by
 nearest frame, and ``frames = (a, b)`` counts output frames.
@@ -65,7 +67,7 @@ CAMERA_FILE = "camera.json"
 TRUTH_FILE = "truth.jsonl"
 MASKS_DIR = "masks"
 SCENE_FILE = "scene.json"
-SCENE_VERSION = 1
+SCENE_VERSION = 2
 
 #: A 1.70 m man (JIS L4004).
 DEFAULT_BODY = "M02"
@@ -81,6 +83,9 @@ OUTSIDE_RENDER_SCALE = 0.25
 #: A frame with a skeleton point nearer the camera plane than this (metres) is not rendered
 #: (the mesh must stay in front of the renderer's near plane).
 NEAR_M = 0.5
+#: The floor under a motion follows its lowest vertex's drift over this many seconds (a
+#: capture floor that is not level); shorter flights stay flights.
+GROUND_WINDOW_S = 1.0
 
 #: Direction the light travels in the world: down, away from the default camera and to the
 #: image's right (the light is above, behind the camera, to the left).
@@ -700,7 +705,8 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
     if b > len(src):
         raise ValueError(f"frames {a}:{b} past the end of the motion ({len(src)} frames at {cfg.fps:g} fps)")
     placed = place(src[a:b], skel, cam, yaw_deg=cfg.yaw_deg, offset=cfg.offset)
-    placed = body_mod.put_on_floor(body, placed, per_frame=False)  # soles, not joints, on y = 0
+    # Soles, not joints, on y = 0, following the capture floor's drift.
+    placed = body_mod.put_on_floor(body, placed, per_frame=False, window=max(1, round(GROUND_WINDOW_S * cfg.fps)))
     n = len(placed)
     hidden = np.zeros(n, bool)
     if cfg.hide is not None:

@@ -10,8 +10,9 @@ from treemocap.body import (PART_JOINTS, PARTS, get_body, load_bodies, neutral_p
                             posed_vertices, select_body)
 from treemocap.skeleton import INDEX, N_ROT, angle_slice, forward_kinematics
 
-SHARED_CSV = Path("/work/shared/data/bodies/body_sizes.csv")
-CMU_07 = Path("/work/shared/data/mocap/bvh/07/07_01.bvh")
+SHARED_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"  # ../shared beside the checkout
+SHARED_CSV = SHARED_DATA / "bodies" / "body_sizes.csv"
+CMU_07 = SHARED_DATA / "mocap" / "bvh" / "07" / "07_01.bvh"
 
 
 def standing(b):
@@ -142,3 +143,22 @@ def test_bone_directions_follow_cmu_template():
             continue
         cos = cmu[j] @ ours[j] / np.linalg.norm(cmu[j]) / np.linalg.norm(ours[j])
         assert cos > 0.99  # symmetrized, so a degree or so off
+
+
+def test_floor_follows_a_drifting_capture_floor_and_keeps_a_hop():
+    from treemocap.body import mesh_floor, put_on_floor
+
+    b = get_body("M02")
+    n = 90                                               # 3 s at 30 fps
+    p = np.repeat(neutral_pose(root_height_m=1.0)[None], n, axis=0)
+    p[:, 1] += np.linspace(0.0, 0.12, n)                 # the capture floor rises 12 cm
+    p[40:46, 1] += 0.10                                  # a 0.2 s hop
+    out = put_on_floor(b, p, per_frame=False, window=30)
+    low = mesh_floor(b, out)
+    calm = np.r_[0:35, 51:n]
+    assert np.abs(low[calm]).max() < 0.01                # standing frames on the floor
+    assert low[40:46].min() > 0.08                       # the hop still leaves it
+    once = mesh_floor(b, put_on_floor(b, p, per_frame=False))
+    assert once[calm].max() > 0.1                        # one shift leaves the end floating
+    with pytest.raises(ValueError, match="window"):
+        put_on_floor(b, p, per_frame=False, window=0)

@@ -19,7 +19,7 @@ from treemocap.gestures import (GESTURES, GestureConfig, GestureRecognizer, Pose
 from treemocap.motions import scripted_with_events
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, joint_positions
 
-BVH = Path("/work/shared/data/mocap/bvh")
+BVH = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap" / "bvh"  # ../shared beside the checkout
 FPS = 30.0
 LATENCY_S = 0.3
 SKELETONS = {"child": build_skeleton(1.15, group="children"), "woman": build_skeleton(1.55, group="women"),

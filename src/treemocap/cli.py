@@ -108,6 +108,33 @@ def gestures(
 
 @app.command()
 @user_errors
+def score(
+    poses: Path = typer.Argument(..., help="POSES.jsonl to score (from track, or any file of that form)."),
+    truth: Path = typer.Argument(..., help="Ground truth of the same form, or a synth scene folder."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as one JSON object."),
+) -> None:
+    """Accuracy of a POSES.jsonl against ground truth: MPJPE, PA-MPJPE, 2D, PCK, lost, recovery."""
+    import json
+    import math
+
+    import numpy as np
+
+    from .evaluate import evaluate, metrics_line, read_estimates, read_truth
+
+    truth3, truth2, hidden = read_truth(truth)
+    if not np.isfinite(truth3).all(axis=(1, 2)).any():
+        raise ValueError(f"{truth}: no frame with a person")
+    pred3, pred2 = read_estimates(poses, len(truth3))
+    m = evaluate(pred3, truth3, pred2=pred2, truth2=truth2, hidden=hidden)
+    if as_json:  # JSON has no inf or NaN: null (a recovery that never came, a metric with no frames)
+        print(json.dumps({k: None if isinstance(v, float) and not math.isfinite(v) else v
+                          for k, v in m.as_dict().items()}))
+    else:
+        print(metrics_line(m))
+
+
+@app.command()
+@user_errors
 def game(
     input: Optional[str] = typer.Argument(None, help="camera:N or a video file, tracked live."),
     background: Optional[str] = typer.Option(None, "--background", help="Empty-scene video or image for INPUT."),

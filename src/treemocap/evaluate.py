@@ -26,27 +26,73 @@ def read_estimates(path: str | Path, n_frames: int | None = None) -> tuple[np.nd
     Returns
     -------
     joints_3d : (F, 15, 3) float64 ndarray, NaN where no person was found
-    joints_2d : (F, 15, 2) float64 ndarray, likewise
+    joints_2d : (F, 15, 2) float64 ndarray, likewise (NaN too where a file has no ``joints_2d``)
+    """
+    j3, j2, _ = _read_records(Path(path), n_frames)
+    return j3, j2
+
+
+def read_truth(path: str | Path, n_frames: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ground truth of the POSES.jsonl form, e.g. a synthetic scene's ``truth.jsonl``.
+
+    A record with ``"visible": false`` or null joints has no person; ``"hidden": true``
+    marks a frame hidden on purpose (for the recovery time). A folder means its
+    ``truth.jsonl``.
+
+    Returns
+    -------
+    joints_3d : (F, 15, 3) float64 ndarray, world metres, NaN where there is no person
+    joints_2d : (F, 15, 2) float64 ndarray, pixels, likewise
+    hidden : (F,) bool ndarray
     """
     path = Path(path)
+    if path.is_dir():
+        path = path / "truth.jsonl"
+    return _read_records(path, n_frames)
+
+
+def _joint_array(path: Path, ln: int, joints, dim: int) -> np.ndarray:
+    try:
+        a = np.array([joints[k] for k in CONTRACT_NAMES], dtype=np.float64)
+    except KeyError as e:
+        raise ValueError(f"{path}:{ln}: joint {e.args[0]} missing") from None
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}:{ln}: joints must map names to lists of {dim} numbers") from None
+    if a.shape != (len(CONTRACT_NAMES), dim):
+        raise ValueError(f"{path}:{ln}: joints must map names to lists of {dim} numbers")
+    return a
+
+
+def _read_records(path: Path, n_frames: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     recs = {}
+    if not path.is_file():
+        raise ValueError(f"{path}: file not found")
     with path.open(encoding="utf-8") as f:
         for ln, line in enumerate(f, 1):
             if not line.strip():
                 continue
             try:
                 r = json.loads(line)
-                recs[int(r["frame"])] = r
+                frame = int(r["frame"])
             except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-                raise ValueError(f"{path}:{ln}: not a POSES.jsonl record") from None
+                raise ValueError(f"{path}:{ln}: not a POSES.jsonl record (needs \"frame\")") from None
+            if frame < 0:
+                raise ValueError(f"{path}:{ln}: negative frame {frame}")
+            recs[frame] = (ln, r)
     n = n_frames if n_frames is not None else (max(recs) + 1 if recs else 0)
     j3 = np.full((n, 15, 3), np.nan)
     j2 = np.full((n, 15, 2), np.nan)
-    for f, r in recs.items():
-        if f < n and r.get("joints_3d"):
-            j3[f] = [r["joints_3d"][k] for k in CONTRACT_NAMES]
-            j2[f] = [r["joints_2d"][k] for k in CONTRACT_NAMES]
-    return j3, j2
+    hidden = np.zeros(n, bool)
+    for f, (ln, r) in recs.items():
+        if f >= n:
+            continue
+        hidden[f] = bool(r.get("hidden", False))
+        if not r.get("joints_3d") or r.get("visible", True) is False:
+            continue
+        j3[f] = _joint_array(path, ln, r["joints_3d"], 3)
+        if r.get("joints_2d"):
+            j2[f] = _joint_array(path, ln, r["joints_2d"], 2)
+    return j3, j2, hidden
 
 
 def procrustes_align(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:

@@ -149,3 +149,35 @@ def test_silhouettes_input_and_person_leaving(scene, tmp_path, tiny_mocap):
     assert lines[3]["joints_3d"] is None and lines[3]["joints_2d"] is None
     assert lines[4]["joints_3d"] is not None
     assert lines[1]["time_s"] == pytest.approx(1 / 30, abs=1e-3)
+
+
+def test_score_matches_the_library_and_reads_any_truth_of_the_poses_form(tracked, scene, tmp_path):
+    from treemocap.evaluate import evaluate_scene
+
+    poses = tracked[1] / "poses.jsonl"
+    want = evaluate_scene(scene, poses)
+    res = runner.invoke(app, ["score", str(poses), str(scene.path), "--json"])
+    assert res.exit_code == 0, res.output
+    got = json.loads(res.output)
+    assert got["frames"] == want.frames
+    assert got["mpjpe_mm"] == pytest.approx(want.mpjpe_mm)
+    assert got["pa_mpjpe_mm"] == pytest.approx(want.pa_mpjpe_mm)
+    assert got["error_2d_px"] == pytest.approx(want.error_2d_px)
+    # the poses scored against themselves: no error; a plain line without --json
+    res = runner.invoke(app, ["score", str(poses), str(poses)])
+    assert res.exit_code == 0, res.output
+    assert res.output.startswith("MPJPE 0 mm (PA 0 mm")
+
+
+def test_score_bad_input_names_the_file_and_line(tracked, tmp_path):
+    poses = tracked[1] / "poses.jsonl"
+    _fail(["score", str(poses), str(tmp_path / "missing.jsonl")])
+    bad = tmp_path / "bad.jsonl"
+    rec = next(json.loads(l) for l in poses.read_text().splitlines() if '"joints_3d": {' in l)
+    del rec["joints_3d"]["left_knee"]
+    bad.write_text(json.dumps(rec) + "\n")
+    res = runner.invoke(app, ["score", str(poses), str(bad)])
+    assert res.exit_code == 2 and "bad.jsonl:1: joint left_knee missing" in res.output
+    bad.write_text('{"frame": 0, "joints_3d": null}\n')
+    res = runner.invoke(app, ["score", str(poses), str(bad)])
+    assert res.exit_code == 2 and "no frame with a person" in res.output

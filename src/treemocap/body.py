@@ -641,22 +641,23 @@ def mesh_floor(body: BodyModel, poses: np.ndarray, *, batch: int = 2048) -> np.n
 
 
 def put_on_floor(body: BodyModel, poses: np.ndarray, *, per_frame: bool,
-                 percentile: float = 2.0, window: int | None = None) -> np.ndarray:
+                 percentile: float | None = None, window: int | None = None) -> np.ndarray:
     """Poses shifted vertically so the mesh stands on y = 0.
 
     Per frame (each pose's lowest vertex on the floor), or for a whole motion so that jumps
-    stay jumps: with ``window``, by a height that follows the lowest vertex's slow drift (a
-    morphological opening over ``window`` frames, then a Gaussian of a quarter of it), so a
-    clip whose capture floor was not level still walks on y = 0 and only flights shorter than
-    ``window`` leave it; without, by one shift, a low ``percentile`` of the lowest vertices.
+    stay jumps: with ``window``, by a height that follows the lowest vertex's slow drift (its
+    ``percentile`` over ``window`` frames, then a Gaussian of a quarter of that), so a clip
+    whose capture floor was not level still stands on y = 0 and flights shorter than the
+    window leave it; without, by one shift, the ``percentile`` of all the lowest vertices.
 
     Parameters
     ----------
     body : BodyModel
     poses : (N, 78) float ndarray
     per_frame : bool
-    percentile : float
-        For one shift per motion, in percent.
+    percentile : float, optional
+        Percent; default 2 for one shift per motion, 25 in a window (a foot dipping into
+        the floor in a few frames of the capture does not lift the others off it).
     window : int or None
         Frames of the drifting floor (>= 1); None = one shift.
 
@@ -669,16 +670,14 @@ def put_on_floor(body: BodyModel, poses: np.ndarray, *, per_frame: bool,
     if per_frame:
         p[:, 1] -= low
     elif window is None:
-        p[:, 1] -= np.percentile(low, percentile)
+        p[:, 1] -= np.percentile(low, 2.0 if percentile is None else percentile)
     else:
         if window < 1:
             raise ValueError(f"window must be >= 1 frame, got {window}")
-        from scipy.ndimage import gaussian_filter1d, grey_opening
+        from scipy.ndimage import gaussian_filter1d, percentile_filter
 
-        # Point-symmetric padding continues a drift past the ends instead of flattening it.
-        pad = min(window, len(low) - 1)
-        floor = grey_opening(np.pad(low, pad, mode="reflect", reflect_type="odd"), size=window)
+        floor = percentile_filter(low, 25.0 if percentile is None else percentile, size=window, mode="nearest")
         if window > 1:
-            floor = gaussian_filter1d(floor, window / 4.0)
-        p[:, 1] -= floor[pad:pad + len(low)]
+            floor = gaussian_filter1d(floor, window / 4.0, mode="nearest")
+        p[:, 1] -= floor
     return p

@@ -156,7 +156,7 @@ def test_floor_follows_a_drifting_capture_floor_and_keeps_a_hop():
     out = put_on_floor(b, p, per_frame=False, window=30)
     low = mesh_floor(b, out)
     calm = np.r_[0:35, 51:n]
-    assert np.abs(low[calm]).max() < 0.01                # standing frames on the floor
+    assert np.abs(low[calm]).max() < 0.015               # on the floor (a 4 cm/s drift lags 1 cm)
     assert low[40:46].min() > 0.08                       # the hop still leaves it
     once = mesh_floor(b, put_on_floor(b, p, per_frame=False))
     assert once[calm].max() > 0.1                        # one shift leaves the end floating

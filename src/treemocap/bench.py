@@ -109,6 +109,9 @@ QUICK_FRAMES = 40
 QUICK_FIG4_RUNS = 4
 QUICK_FIG4_FRAMES = 24
 
+#: A gesture from the tracked poses matches one from the true poses of the same name this
+#: close in time, seconds.
+GESTURE_MATCH_S = 1.0
 #: README markers around the headline block.
 README_START = "<!-- bench:start -->"
 README_END = "<!-- bench:end -->"
@@ -323,6 +326,8 @@ class SceneResult:
         The tracked POSES.jsonl.
     stills : dict of str to str
         "best" / "worst" -> overlay JPEG file name in the report folder.
+    gestures : dict
+        :func:`compare_gestures` of the true and the tracked poses.
     """
 
     scene: BenchScene
@@ -334,6 +339,7 @@ class SceneResult:
     fps: float
     poses: Path
     stills: dict = field(default_factory=dict)
+    gestures: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -490,8 +496,33 @@ def _track_scene(spec: BenchScene, scene, run_dir: Path, *, mocap_dir, tree_conf
     ms = {k: np.where(person[:len(kept)], [r.ms.get(k, np.nan) for r in kept], np.nan)
           for k in ("capture", "pose", "total")}
     result = SceneResult(spec, metrics, ev.per_frame_error(pred3, truth3),
-                         np.linalg.norm(pred3 - truth3, axis=-1), ms, np.asarray(scene.hidden), scene.fps, poses)
+                         np.linalg.norm(pred3 - truth3, axis=-1), ms, np.asarray(scene.hidden), scene.fps, poses,
+                         gestures=compare_gestures(scene.path / "truth.jsonl", poses))
     return result, kept
+
+
+def compare_gestures(truth_jsonl: str | Path, poses_jsonl: str | Path) -> dict:
+    """The gestures the recognizer finds in the true poses and in the tracked ones, paired.
+
+    The reference is the same recognizer run on the truth, so the comparison measures what
+    tracking errors cost the game, not the recognizer's own misses.
+
+    Returns
+    -------
+    dict
+        ``"truth"`` and ``"tracked"``: ``[time_s, name]`` lists; ``"matched"``, ``"missed"``,
+        ``"extra"``: counts (see :func:`treemocap.gestures.match_gestures`, ``GESTURE_MATCH_S``);
+        ``"delay_s"``: tracked minus true time of each matched gesture.
+    """
+    from .gestures import detect_gestures, match_gestures, read_poses_jsonl
+
+    ref = detect_gestures(read_poses_jsonl(truth_jsonl))
+    got = detect_gestures(read_poses_jsonl(poses_jsonl))
+    pairs, missed, extra = match_gestures(ref, got, tolerance_s=GESTURE_MATCH_S)
+    return {"truth": [[round(e.time_s, 3), e.gesture] for e in ref],
+            "tracked": [[round(e.time_s, 3), e.gesture] for e in got],
+            "matched": len(pairs), "missed": len(missed), "extra": len(extra),
+            "delay_s": [round(b.time_s - a.time_s, 3) for a, b in pairs]}
 
 
 def _write_stills(result: SceneResult, scene, kept: list, out_dir: Path) -> None:
@@ -770,6 +801,10 @@ def _f(v, fmt: str = ".0f") -> str:
 
 SCENE_COLUMNS = ("scene", "source", "body / tracked", "frames", "MPJPE mm", "PA-MPJPE mm", "2D px",
                  "PCK@0.5head", "lost %", "accel err mm/f²", "front/back %", "recovery frames")
+GESTURE_COLUMNS = ("scene", "from the true poses", "from the tracked poses", "matched", "missed", "extra")
+_GESTURE_ABOUT = ("The game's gesture recognizer (`treemocap gestures`) run on each scene's true poses and on "
+                  f"the tracked ones; a tracked gesture matches a true one of the same name within "
+                  f"{GESTURE_MATCH_S:g} s. Times are when a gesture is recognised.")
 
 
 def scene_rows(result: BenchResult) -> list[list[str]]:
@@ -826,7 +861,23 @@ def _targets(result: BenchResult) -> list[str]:
                        + back)
         if r.scene.motion == "turn_around":
             out.append(f"front/back right on `{r.scene.name}`: {_f(100 * r.metrics.front_back_ok)}% of frames")
+    g = [r.gestures for r in result.scenes if r.gestures]
+    if g:
+        n = sum(x["matched"] + x["missed"] for x in g)
+        delays = [d for x in g for d in x["delay_s"]]
+        out.append(f"gestures recognised from the tracked poses: {sum(x['matched'] for x in g)} of the {n} "
+                   "that the true poses give" + (f" (delay {np.mean(delays):+.2f} s)" if delays else "")
+                   + f", {sum(x['extra'] for x in g)} extra")
     return out
+
+
+def _gesture_rows(result: BenchResult) -> list[list[str]]:
+    def names(events):
+        return ", ".join(f"{name} {t:.1f} s" for t, name in events) or "-"
+
+    return [[r.scene.name, names(r.gestures["truth"]), names(r.gestures["tracked"]), str(r.gestures["matched"]),
+             str(r.gestures["missed"]), str(r.gestures["extra"])]
+            for r in result.scenes if r.gestures and (r.gestures["truth"] or r.gestures["tracked"])]
 
 
 def _machine_line(result: BenchResult) -> str:
@@ -957,7 +1008,7 @@ def _results_json(result: BenchResult) -> dict:
         "quick": result.quick, "trees": result.tree_info,
         "overall": result.overall.as_dict() if result.overall else None,
         "timing_ms": [{"name": n, "min": lo, "max": hi, "avg": avg} for n, lo, hi, avg in result.timing],
-        "scenes": [{"scene": asdict(r.scene), "metrics": r.metrics.as_dict(),
+        "scenes": [{"scene": asdict(r.scene), "metrics": r.metrics.as_dict(), "gestures": r.gestures,
                     "frame_error_mm": [None if not math.isfinite(v) else round(v * 1e3, 1)
                                        for v in r.frame_error_m.tolist()]} for r in result.scenes],
         "figure4": result.figure4,
@@ -1003,6 +1054,9 @@ def write_report(result: BenchResult, out_dir: str | Path) -> tuple[Path, Path]:
     md = ["# treemocap benchmark report", "", headline_markdown(result), ""]
     md += ["## Scenes", "", _md_table(("scene", "source", "about"),
                                       [[r.scene.name, r.scene.source, r.scene.about] for r in result.scenes]), ""]
+    gestures = _gesture_rows(result)
+    if gestures:
+        md += ["## Gestures", "", _GESTURE_ABOUT, "", _md_table(GESTURE_COLUMNS, gestures), ""]
     md += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
     if result.figure4:
         cols = ["run", "body", "speed", "yaw", "start"] + list(result.figure4["configs"])
@@ -1040,6 +1094,8 @@ def write_report(result: BenchResult, out_dir: str | Path) -> tuple[Path, Path]:
     h += ["<ul>" + "".join(f"<li>{html.escape(t)}</li>" for t in _targets(result)) + "</ul>"]
     h += ["<h2>Scenes</h2>", table(("scene", "source", "about"),
                                    [[r.scene.name, r.scene.source, r.scene.about] for r in result.scenes])]
+    if gestures:
+        h += ["<h2>Gestures</h2>", f"<p>{html.escape(_GESTURE_ABOUT)}</p>", table(GESTURE_COLUMNS, gestures)]
     h += ["<h2>Plots</h2>"] + [f"<p><img src='{p}'></p>" for p in plots]
     if stills:
         h += ["<h2>Best and worst frames</h2><p>Estimate drawn over the frame; true joints as green circles.</p>"]

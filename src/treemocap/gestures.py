@@ -415,6 +415,34 @@ def detect_gestures(frames: Iterable[PoseFrame], *, config: GestureConfig | None
     return events
 
 
+def match_gestures(reference: list[GestureEvent], found: list[GestureEvent], *,
+                   tolerance_s: float) -> tuple[list[tuple[GestureEvent, GestureEvent]], list[GestureEvent],
+                                                list[GestureEvent]]:
+    """Pair the gestures ``found`` with those of a ``reference`` list (e.g. from the true poses).
+
+    In time order, each reference gesture takes the earliest unpaired found gesture of the
+    same name within ``tolerance_s`` seconds of it.
+
+    Returns
+    -------
+    pairs : list of (reference, found) GestureEvent
+    missed : list of GestureEvent
+        Reference gestures with no partner.
+    extra : list of GestureEvent
+        Found gestures with no partner.
+    """
+    free = sorted(found, key=lambda e: e.time_s)
+    pairs, missed = [], []
+    for ref in sorted(reference, key=lambda e: e.time_s):
+        near = [e for e in free if e.gesture == ref.gesture and abs(e.time_s - ref.time_s) <= tolerance_s]
+        if near:
+            pairs.append((ref, near[0]))
+            free.remove(near[0])
+        else:
+            missed.append(ref)
+    return pairs, missed, free
+
+
 def joints_from_dict(joints_3d: dict, *, source: str = "joints_3d") -> np.ndarray:
     """``(15, 3)`` float64 array of the contract joints from a POSES.jsonl ``joints_3d`` object.
 

@@ -199,6 +199,9 @@ def test_quick_bench_writes_the_report(tiny_mocap, tmp_path):
     assert not list(out.rglob("*.mp4"))
     data = json.loads((out / "results.json").read_text())
     assert [s["scene"]["name"] for s in data["scenes"]] == [s.name for s in bench.QUICK_SCENES]
+    for s in data["scenes"]:  # the tracked and the true poses through the same recognizer, paired
+        g = s["gestures"]
+        assert g["matched"] + g["missed"] == len(g["truth"]) and g["matched"] + g["extra"] == len(g["tracked"])
     counts = result.figure4["counts"]
     assert all(sum(c.values()) == bench.QUICK_FIG4_RUNS for c in counts.values())
     _, rows = bench._fig4_rows(result)

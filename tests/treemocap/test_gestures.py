@@ -265,3 +265,16 @@ def test_cli_bad_files_exit_2(tmp_path):
     bad.write_text("{oops\n")
     r = CliRunner().invoke(app, ["gestures", str(bad)])
     assert r.exit_code == 2 and f"{bad}:1" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_match_gestures_pairs_same_names_within_the_tolerance_once():
+    from treemocap.gestures import GestureEvent, match_gestures
+
+    ref = [GestureEvent("crouch", 30, 1.0), GestureEvent("crouch", 90, 3.0), GestureEvent("side_step", 150, 5.0)]
+    found = [GestureEvent("crouch", 33, 1.1), GestureEvent("side_step", 120, 4.0),
+             GestureEvent("crouch", 36, 1.2), GestureEvent("side_step", 160, 5.4)]
+    pairs, missed, extra = match_gestures(ref, found, tolerance_s=0.5)
+    assert [(a.time_s, b.time_s) for a, b in pairs] == [(1.0, 1.1), (5.0, 5.4)]
+    assert [e.time_s for e in missed] == [3.0]            # the second crouch came too early to pair
+    assert sorted(e.time_s for e in extra) == [1.2, 4.0]  # one partner each; other names never pair
+    assert match_gestures([], found, tolerance_s=1.0) == ([], [], sorted(found, key=lambda e: e.time_s))

@@ -30,7 +30,7 @@ from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_coverage, render_labels, render_silhouettes
 from .silhouette import (DistanceConfig, distances, distances_each, frame_weights, level_weights,
-                         mask_distances, pyramid, runs_bbox)
+                         distance_transform, mask_distances, pyramid, runs_bbox)
 from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
                        euler_zyx_to_matrix, forward_kinematics, matrix_to_euler_zyx, mirror_poses,
                        wrap_angles)
@@ -118,6 +118,19 @@ LIMB_MIN_CHANGE = math.radians(5.0)
 #: Level (0 = 80x60: coarse enough to see a limb's placement, not its outline's noise) at
 #: which limb swaps are rendered and compared.
 LIMB_LEVEL = 0
+#: Arm postures the tree's near nodes lack (an arm pointing sideways where the database only
+#: has walks and dances at that heading): the database's distinct arm postures, elbow and
+#: wrist from the clavicle's root on cells of ARM_LIBRARY_CELL_M, grouped on cells of
+#: ARM_GROUP_CELL_M. They are tried when the refined pose leaves ARM_RESCUE_PX level-0 pixels
+#: of the silhouette unexplained or explains as many that are not there (each at least
+#: ARM_RESCUE_DIST_PX from the other), group representatives first, then the members of the
+#: ARM_GROUPS_TRIED best groups; a library arm must lower the distance by ARM_LIBRARY_GAIN.
+ARM_LIBRARY_CELL_M = 0.15
+ARM_GROUP_CELL_M = 0.5
+ARM_GROUPS_TRIED = 2
+ARM_RESCUE_PX = 12
+ARM_RESCUE_DIST_PX = 2.0
+ARM_LIBRARY_GAIN = 0.2
 #: Depth from size (feet cut off): factors of the last depth tried, the posterior's poses
 #: scored, and the offset search radius (middle-level pixels).
 SIZE_FACTORS = np.array([0.86, 0.93, 1.0, 1.07, 1.15])
@@ -329,6 +342,7 @@ class Tracker:
         self._limb_meshes = [_submesh(self._body, m) for m in moving]
         # bit k: the triangles that stay when limb k moves (one render gives every limb's rest)
         self._rest_bits = _group_bits([~m for m in moving])
+        self._arm_library = [arm_library(self._body, tree.poses, limb) for limb in ("left arm", "right arm")]
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)
             self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
@@ -602,9 +616,12 @@ class Tracker:
         self._depth = self._prev_depth
         refined = self.ground_position(mask)
         k = cfg.refine_limbs
-        near = np.concatenate([self.tree.levels[lv].rep[diag.nodes[lv][smallest(found[f"d{lv}"], k)]]
-                               for lv in (0, 2)]) if k > 0 else np.zeros(0, np.int64)
-        pose, joints = self._refine_limbs(fw, pose_i, off, np.unique(near))
+        if k > 0:
+            near = np.concatenate([self.tree.levels[lv].rep[diag.nodes[lv][smallest(found[f"d{lv}"], k)]]
+                                   for lv in (0, 2)])
+            pose, joints = self._refine_limbs(fw, pose_i, off, np.unique(near))
+        else:
+            pose, joints = self.tree.poses[pose_i].astype(np.float64), self.tree.joints[pose_i].astype(np.float64)
         self._fill(res, pose_i, pose, joints, G if refined is None else refined[0], scale, off)
         if self._choose_facing(res):
             n = self._plane_normal(res.root)
@@ -662,6 +679,8 @@ class Tracker:
         :data:`LIMB_LEVEL` in the canonical placement and scored against the frame at the
         chosen offset. Every part whose best swap lowers the distance by ``LIMB_GAIN`` takes
         it; if the swaps together score worse than the best one alone, that one is kept.
+        Where the result still leaves an arm's worth of the silhouette unexplained, the arms
+        are also tried from the arm library (:func:`arm_library`).
 
         Returns
         -------
@@ -673,8 +692,6 @@ class Tracker:
         tree = self.tree
         base = tree.poses[pose_i].astype(np.float64)
         cands = cands[cands != pose_i]
-        if cands.size == 0:
-            return base, tree.joints[pose_i].astype(np.float64)
         shift = tuple(np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64))
         donors = tree.poses[cands].astype(np.float64)
         cover = render_coverage(self._body, base[None], self._limb_cam, self._rest_bits)
@@ -690,28 +707,78 @@ class Tracker:
             t[:, ch] = donors[new][:, ch]
             trials.append(t)
             # the rest of the body does not move with the part: render it once
-            masks.append(render_silhouettes(limb, t, self._limb_cam) | ((cover >> k) & 1).astype(bool))
+            masks.append(self._with_rest(limb, t, cover, k))
         trials = np.concatenate(trials)
-        if len(trials) == 1:
-            return base, tree.joints[pose_i].astype(np.float64)
         d = mask_distances(fw, LIMB_LEVEL, np.concatenate(masks), shift)
-        gains = []
+        swaps: dict[int, tuple[float, np.ndarray]] = {}  # part -> (distance, its angles)
+        for k, (ch, (a, b)) in enumerate(zip(LIMB_CHANNELS, spans)):
+            if b > a:
+                j = a + int(np.argmin(d[a:b]))
+                if d[j] < (1.0 - LIMB_GAIN) * d[0]:
+                    swaps[k] = (float(d[j]), trials[j, ch])
         best = base.copy()
-        for ch, (a, b) in zip(LIMB_CHANNELS, spans):
-            if b == a:
-                continue
-            j = a + int(np.argmin(d[a:b]))
-            if d[j] < (1.0 - LIMB_GAIN) * d[0]:
-                best[ch] = trials[j, ch]
-                gains.append((d[j], j))
-        if not gains:
+        for k, (_, angles) in swaps.items():
+            best[LIMB_CHANNELS[k]] = angles
+        if self._leaves_unexplained(fw, best, shift):
+            for k in (0, 1):
+                found = self._library_arm(fw, base, cover, k, shift)
+                if found is not None and found[0] < (1.0 - ARM_LIBRARY_GAIN) * d[0] \
+                        and found[0] < swaps.get(k, (np.inf,))[0]:
+                    swaps[k] = found
+                    best[LIMB_CHANNELS[k]] = found[1]
+        if not swaps:
             return base, tree.joints[pose_i].astype(np.float64)
-        if len(gains) > 1:
+        if len(swaps) > 1:
             together = mask_distances(fw, LIMB_LEVEL, render_silhouettes(self._body, best[None], self._limb_cam),
                                       shift)[0]
-            if together > min(gains)[0]:
-                best = trials[min(gains)[1]].copy()
+            k = min(swaps, key=lambda i: swaps[i][0])
+            if together > swaps[k][0]:
+                best = base.copy()
+                best[LIMB_CHANNELS[k]] = swaps[k][1]
         return best, contract_joints(forward_kinematics(self._body.skeleton, best[None])[0])[0]
+
+    def _with_rest(self, limb, trials: np.ndarray, cover: np.ndarray, k: int) -> np.ndarray:
+        """Silhouettes (N, h, w) of part ``k`` posed by ``trials`` over the rest of the body in ``cover``."""
+        return render_silhouettes(limb, trials, self._limb_cam) | ((cover >> k) & 1).astype(bool)
+
+    def _leaves_unexplained(self, fw, pose: np.ndarray, shift: tuple[int, int]) -> bool:
+        """Whether canonical ``pose`` at ``shift`` misses (or adds) an arm's worth of level 0.
+
+        Counts the observed pixels at least ``ARM_RESCUE_DIST_PX`` from the pose's
+        silhouette, and the pose's pixels as far from the observed one.
+        """
+        obs = fw.levels[LIMB_LEVEL].mask
+        h, w = obs.shape
+        model = np.zeros_like(obs)
+        dx, dy = shift
+        src = render_silhouettes(self._body, pose[None], self._limb_cam)[0]
+        model[max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
+            src[max(-dy, 0):h - max(dy, 0), max(-dx, 0):w - max(dx, 0)]
+        if not model.any() or not obs.any():
+            return False
+        missed = (distance_transform(model)[obs] >= ARM_RESCUE_DIST_PX).sum()
+        added = (distance_transform(obs)[model] >= ARM_RESCUE_DIST_PX).sum()
+        return max(missed, added) >= ARM_RESCUE_PX
+
+    def _library_arm(self, fw, base: np.ndarray, cover: np.ndarray, k: int,
+                     shift: tuple[int, int]) -> tuple[float, np.ndarray] | None:
+        """The best arm ``k`` (0 left, 1 right) of the library on ``base``: (distance, angles) or None."""
+        angles, group, reps = self._arm_library[k]
+        ch = LIMB_CHANNELS[k]
+
+        def score(rows: np.ndarray) -> np.ndarray:
+            t = np.repeat(base[None], rows.size, axis=0)
+            t[:, ch] = angles[rows]
+            return mask_distances(fw, LIMB_LEVEL, self._with_rest(self._limb_meshes[k], t, cover, k), shift)
+
+        if reps.size == 0:
+            return None
+        d_reps = score(reps)
+        groups = smallest(d_reps, ARM_GROUPS_TRIED)
+        rows = np.flatnonzero(np.isin(group, groups))
+        d = score(rows)
+        j = int(np.argmin(d))
+        return float(d[j]), angles[rows[j]]
 
     def _plane_normal(self, root: np.ndarray) -> np.ndarray:
         """(3,) horizontal unit direction from the camera to ``root``."""
@@ -1065,6 +1132,52 @@ def _group_bits(groups: list[np.ndarray]) -> np.ndarray:
     for k, g in enumerate(groups):
         bits |= g.astype(np.uint8) << k
     return bits
+
+
+def arm_library(body, poses: np.ndarray, limb: str, *, batch: int = 8192
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct postures of one arm among ``poses``, in groups (see ``ARM_LIBRARY_CELL_M``).
+
+    Postures are told apart by the elbow and the wrist of ``body`` standing upright with the
+    arm's angles (:data:`LIMB_CHANNELS`), from the root of the clavicle, on a grid of
+    ``ARM_LIBRARY_CELL_M`` cells (the first posture of each cell stays); groups are cells of
+    ``ARM_GROUP_CELL_M``.
+
+    Parameters
+    ----------
+    body : BodyModel
+    poses : (N, 78) float ndarray
+    limb : {"left arm", "right arm"}
+
+    Returns
+    -------
+    angles : (M, C) float64 ndarray
+        The arm's channels of each distinct posture, radians.
+    group : (M,) int64 ndarray
+        Each posture's group, ``0 .. G-1``.
+    reps : (G,) int64 ndarray
+        The first posture of each group.
+    """
+    from .body import neutral_pose
+    from .skeleton import INDEX
+
+    joints = LIMBS[limb]
+    ch = LIMB_CHANNELS[list(LIMBS).index(limb)]
+    arms = np.unique(np.asarray(poses, np.float64)[:, ch], axis=0)
+    upright = neutral_pose(root_height_m=body.root_height_m)
+    feats = []
+    for lo in range(0, len(arms), batch):
+        p = np.repeat(upright[None], len(arms[lo:lo + batch]), axis=0)
+        p[:, ch] = arms[lo:lo + batch]
+        pos = forward_kinematics(body.skeleton, p)[0]
+        root = pos[:, INDEX[joints[0]]]
+        feats.append(np.concatenate([pos[:, INDEX[joints[2]]] - root, pos[:, INDEX[joints[3]]] - root], axis=1))
+    f = np.concatenate(feats) if feats else np.zeros((0, 6))
+    _, first = np.unique(np.floor(f / ARM_LIBRARY_CELL_M).astype(np.int64), axis=0, return_index=True)
+    first = np.sort(first)
+    _, reps, group = np.unique(np.floor(f[first] / ARM_GROUP_CELL_M).astype(np.int64), axis=0,
+                               return_index=True, return_inverse=True)
+    return arms[first], group.reshape(-1).astype(np.int64), reps.astype(np.int64)
 
 
 def _submesh(body, triangles: np.ndarray):

@@ -323,3 +323,54 @@ def test_smoother_passes_a_fresh_track_then_smooths():
         return (_smoothed(poses)[-1, ch] - a[ch]) / 0.5
     assert share(2) == pytest.approx(1.0)  # within the first 0.3 s of the stream: as estimated
     assert share(60) < 0.6  # two seconds in: the rest cutoff
+
+
+def _arm_points(body, poses, limb):
+    from treemocap.skeleton import INDEX
+    from treemocap.tracker import LIMBS
+
+    j = LIMBS[limb]
+    pos = forward_kinematics(body.skeleton, poses)[0]
+    return np.concatenate([pos[:, INDEX[j[2]]] - pos[:, INDEX[j[0]]], pos[:, INDEX[j[3]]] - pos[:, INDEX[j[0]]]], 1)
+
+
+def test_arm_library_keeps_one_posture_per_cell_in_groups(small_tree):
+    from treemocap.body import neutral_pose
+    from treemocap.tracker import ARM_LIBRARY_CELL_M, LIMB_CHANNELS, arm_library
+
+    body = get_body("M04")
+    angles, group, reps = arm_library(body, small_tree.poses, "right arm")
+    ch = LIMB_CHANNELS[1]
+
+    def cells(arm_angles):
+        p = np.repeat(neutral_pose(root_height_m=body.root_height_m)[None], len(arm_angles), axis=0)
+        p[:, ch] = arm_angles
+        return {tuple(c) for c in np.floor(_arm_points(body, p, "right arm") / ARM_LIBRARY_CELL_M).astype(int)}
+
+    lib = cells(angles)
+    assert len(lib) == len(angles) < len(np.unique(small_tree.poses[:, ch], axis=0))
+    assert lib == cells(small_tree.poses[:, ch].astype(np.float64))  # every posture's cell is kept
+    assert np.array_equal(np.unique(group), np.arange(reps.size)) and np.array_equal(group[reps], np.arange(reps.size))
+
+
+def test_library_arm_rescues_an_arm_the_chosen_pose_lacks(small_tree):
+    from treemocap.silhouette import frame_weights
+    from treemocap.tracker import LIMB_CHANNELS
+
+    body = get_body("M04")
+    tr = Tracker(small_tree, default_camera(), TrackerConfig())
+    angles, _, _ = tr._arm_library[1]
+    i = 0
+    base = small_tree.poses[i].astype(np.float64)
+    # the library's right arm furthest from this pose's
+    trial = np.repeat(base[None], len(angles), axis=0)
+    trial[:, LIMB_CHANNELS[1]] = angles
+    far = int(np.argmax(np.linalg.norm(_arm_points(body, trial, "right arm") - _arm_points(body, base[None], "right arm"), axis=1)))
+    seen = trial[far]
+    mask = render_silhouettes(body, seen[None], small_tree.camera)[0]
+    fw = frame_weights(mask, config=tr.dist_config, max_offset=tr.max_offset)
+    assert tr._leaves_unexplained(fw, base, (0, 0)) and not tr._leaves_unexplained(fw, seen, (0, 0))
+    pose, joints = tr._refine_limbs(fw, i, np.zeros(2), np.zeros(0, np.int64))  # no donor from the tree
+    got, want = _arm_points(body, pose[None], "right arm")[0], _arm_points(body, seen[None], "right arm")[0]
+    assert np.linalg.norm(got - want) < 0.5 * np.linalg.norm(_arm_points(body, base[None], "right arm")[0] - want)
+    assert np.allclose(joints, contract_joints(forward_kinematics(body.skeleton, pose[None])[0])[0])

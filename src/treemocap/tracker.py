@@ -719,18 +719,21 @@ class Tracker:
         best = base.copy()
         for k, (_, angles) in swaps.items():
             best[LIMB_CHANNELS[k]] = angles
-        if self._leaves_unexplained(fw, best, shift):
+        sil = render_silhouettes(self._body, best[None], self._limb_cam) if swaps else masks[0]
+        if self._leaves_unexplained(fw, sil[0], shift):
             for k in (0, 1):
                 found = self._library_arm(fw, base, cover, k, shift)
                 if found is not None and found[0] < (1.0 - ARM_LIBRARY_GAIN) * d[0] \
                         and found[0] < swaps.get(k, (np.inf,))[0]:
                     swaps[k] = found
                     best[LIMB_CHANNELS[k]] = found[1]
+                    sil = None
         if not swaps:
             return base, tree.joints[pose_i].astype(np.float64)
         if len(swaps) > 1:
-            together = mask_distances(fw, LIMB_LEVEL, render_silhouettes(self._body, best[None], self._limb_cam),
-                                      shift)[0]
+            if sil is None:
+                sil = render_silhouettes(self._body, best[None], self._limb_cam)
+            together = mask_distances(fw, LIMB_LEVEL, sil, shift)[0]
             k = min(swaps, key=lambda i: swaps[i][0])
             if together > swaps[k][0]:
                 best = base.copy()
@@ -741,17 +744,17 @@ class Tracker:
         """Silhouettes (N, h, w) of part ``k`` posed by ``trials`` over the rest of the body in ``cover``."""
         return render_silhouettes(limb, trials, self._limb_cam) | ((cover >> k) & 1).astype(bool)
 
-    def _leaves_unexplained(self, fw, pose: np.ndarray, shift: tuple[int, int]) -> bool:
-        """Whether canonical ``pose`` at ``shift`` misses (or adds) an arm's worth of level 0.
+    def _leaves_unexplained(self, fw, silhouette: np.ndarray, shift: tuple[int, int]) -> bool:
+        """Whether a model ``silhouette`` (h, w) of level 0 at ``shift`` misses (or adds) an arm's worth.
 
-        Counts the observed pixels at least ``ARM_RESCUE_DIST_PX`` from the pose's
-        silhouette, and the pose's pixels as far from the observed one.
+        Counts the observed pixels at least ``ARM_RESCUE_DIST_PX`` from the model's
+        silhouette, and the model's pixels as far from the observed one.
         """
         obs = fw.levels[LIMB_LEVEL].mask
         h, w = obs.shape
         model = np.zeros_like(obs)
         dx, dy = shift
-        src = render_silhouettes(self._body, pose[None], self._limb_cam)[0]
+        src = silhouette
         model[max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
             src[max(-dy, 0):h - max(dy, 0), max(-dx, 0):w - max(dx, 0)]
         if not model.any() or not obs.any():

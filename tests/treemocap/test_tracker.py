@@ -369,7 +369,10 @@ def test_library_arm_rescues_an_arm_the_chosen_pose_lacks(small_tree):
     seen = trial[far]
     mask = render_silhouettes(body, seen[None], small_tree.camera)[0]
     fw = frame_weights(mask, config=tr.dist_config, max_offset=tr.max_offset)
-    assert tr._leaves_unexplained(fw, base, (0, 0)) and not tr._leaves_unexplained(fw, seen, (0, 0))
+    def sil(pose):
+        return render_silhouettes(body, pose[None], tr._limb_cam)[0]
+
+    assert tr._leaves_unexplained(fw, sil(base), (0, 0)) and not tr._leaves_unexplained(fw, sil(seen), (0, 0))
     pose, joints = tr._refine_limbs(fw, i, np.zeros(2), np.zeros(0, np.int64))  # no donor from the tree
     got, want = _arm_points(body, pose[None], "right arm")[0], _arm_points(body, seen[None], "right arm")[0]
     assert np.linalg.norm(got - want) < 0.5 * np.linalg.norm(_arm_points(body, base[None], "right arm")[0] - want)

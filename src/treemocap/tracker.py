@@ -123,14 +123,16 @@ LIMB_LEVEL = 0
 #: wrist from the clavicle's root on cells of ARM_LIBRARY_CELL_M, grouped on cells of
 #: ARM_GROUP_CELL_M. They are tried when the refined pose leaves ARM_RESCUE_PX level-0 pixels
 #: of the silhouette unexplained or explains as many that are not there (each at least
-#: ARM_RESCUE_DIST_PX from the other), group representatives first, then the members of the
-#: ARM_GROUPS_TRIED best groups; a library arm must lower the distance by ARM_LIBRARY_GAIN.
+#: ARM_RESCUE_DIST_PX from the other), the arm whose shoulder is nearer those pixels first:
+#: group representatives, then the members of the ARM_GROUPS_TRIED best groups; a library
+#: arm must lower the distance by ARM_LIBRARY_GAIN.
 ARM_LIBRARY_CELL_M = 0.15
-ARM_GROUP_CELL_M = 0.5
-ARM_GROUPS_TRIED = 2
+ARM_GROUP_CELL_M = 0.35
+ARM_GROUPS_TRIED = 3
 ARM_RESCUE_PX = 12
 ARM_RESCUE_DIST_PX = 2.0
 ARM_LIBRARY_GAIN = 0.2
+_SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right_shoulder")]
 #: Depth from size (feet cut off): factors of the last depth tried, the posterior's poses
 #: scored, and the offset search radius (middle-level pixels).
 SIZE_FACTORS = np.array([0.86, 0.93, 1.0, 1.07, 1.15])
@@ -720,19 +722,24 @@ class Tracker:
         for k, (_, angles) in swaps.items():
             best[LIMB_CHANNELS[k]] = angles
         sil = render_silhouettes(self._body, best[None], self._limb_cam) if swaps else masks[0]
-        if self._leaves_unexplained(fw, sil[0], shift):
-            for k in (0, 1):
-                found = self._library_arm(fw, base, cover, k, shift)
-                if found is not None and found[0] < (1.0 - ARM_LIBRARY_GAIN) * d[0] \
-                        and found[0] < swaps.get(k, (np.inf,))[0]:
-                    swaps[k] = found
-                    best[LIMB_CHANNELS[k]] = found[1]
-                    sil = None
+        where = self._unexplained(fw, sil[0], shift)
+        if where is not None:
+            # the arm whose shoulder is nearer the unexplained pixels first, the other if
+            # they are still there
+            shoulders = self._limb_cam.project(tree.joints[pose_i][_SHOULDERS].astype(np.float64)) + shift
+            for k in np.argsort(np.linalg.norm(shoulders - where, axis=1)):
+                found = self._library_arm(fw, base, cover, int(k), shift)
+                if found is None or found[0] >= (1.0 - ARM_LIBRARY_GAIN) * d[0] \
+                        or found[0] >= swaps.get(int(k), (np.inf,))[0]:
+                    continue
+                swaps[int(k)] = found
+                best[LIMB_CHANNELS[k]] = found[1]
+                sil = render_silhouettes(self._body, best[None], self._limb_cam)
+                if self._unexplained(fw, sil[0], shift) is None:
+                    break
         if not swaps:
             return base, tree.joints[pose_i].astype(np.float64)
         if len(swaps) > 1:
-            if sil is None:
-                sil = render_silhouettes(self._body, best[None], self._limb_cam)
             together = mask_distances(fw, LIMB_LEVEL, sil, shift)[0]
             k = min(swaps, key=lambda i: swaps[i][0])
             if together > swaps[k][0]:
@@ -744,24 +751,33 @@ class Tracker:
         """Silhouettes (N, h, w) of part ``k`` posed by ``trials`` over the rest of the body in ``cover``."""
         return render_silhouettes(limb, trials, self._limb_cam) | ((cover >> k) & 1).astype(bool)
 
-    def _leaves_unexplained(self, fw, silhouette: np.ndarray, shift: tuple[int, int]) -> bool:
-        """Whether a model ``silhouette`` (h, w) of level 0 at ``shift`` misses (or adds) an arm's worth.
+    def _unexplained(self, fw, silhouette: np.ndarray, shift: tuple[int, int]) -> np.ndarray | None:
+        """Where a model ``silhouette`` (h, w) of level 0 at ``shift`` misses (or adds) an arm's worth.
 
         Counts the observed pixels at least ``ARM_RESCUE_DIST_PX`` from the model's
         silhouette, and the model's pixels as far from the observed one.
+
+        Returns
+        -------
+        (2,) float64 ndarray or None
+            The middle ``(u, v)`` of the more numerous kind, level-0 pixels of the frame;
+            None when neither reaches ``ARM_RESCUE_PX``.
         """
         obs = fw.levels[LIMB_LEVEL].mask
         h, w = obs.shape
         model = np.zeros_like(obs)
         dx, dy = shift
-        src = silhouette
         model[max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
-            src[max(-dy, 0):h - max(dy, 0), max(-dx, 0):w - max(dx, 0)]
+            silhouette[max(-dy, 0):h - max(dy, 0), max(-dx, 0):w - max(dx, 0)]
         if not model.any() or not obs.any():
-            return False
-        missed = (distance_transform(model)[obs] >= ARM_RESCUE_DIST_PX).sum()
-        added = (distance_transform(obs)[model] >= ARM_RESCUE_DIST_PX).sum()
-        return max(missed, added) >= ARM_RESCUE_PX
+            return None
+        missed = obs & (distance_transform(model) >= ARM_RESCUE_DIST_PX)
+        added = model & (distance_transform(obs) >= ARM_RESCUE_DIST_PX)
+        far = missed if missed.sum() >= added.sum() else added
+        if far.sum() < ARM_RESCUE_PX:
+            return None
+        v, u = np.nonzero(far)
+        return np.array([u.mean(), v.mean()])
 
     def _library_arm(self, fw, base: np.ndarray, cover: np.ndarray, k: int,
                      shift: tuple[int, int]) -> tuple[float, np.ndarray] | None:
@@ -1144,7 +1160,7 @@ def arm_library(body, poses: np.ndarray, limb: str, *, batch: int = 8192
     Postures are told apart by the elbow and the wrist of ``body`` standing upright with the
     arm's angles (:data:`LIMB_CHANNELS`), from the root of the clavicle, on a grid of
     ``ARM_LIBRARY_CELL_M`` cells (the first posture of each cell stays); groups are cells of
-    ``ARM_GROUP_CELL_M``.
+    ``ARM_GROUP_CELL_M``, each stood for by its posture nearest the cell's middle.
 
     Parameters
     ----------
@@ -1159,14 +1175,15 @@ def arm_library(body, poses: np.ndarray, limb: str, *, batch: int = 8192
     group : (M,) int64 ndarray
         Each posture's group, ``0 .. G-1``.
     reps : (G,) int64 ndarray
-        The first posture of each group.
+        The posture that stands for each group.
     """
     from .body import neutral_pose
     from .skeleton import INDEX
 
     joints = LIMBS[limb]
     ch = LIMB_CHANNELS[list(LIMBS).index(limb)]
-    arms = np.unique(np.asarray(poses, np.float64)[:, ch], axis=0)
+    arms = np.asarray(poses, np.float64)[:, ch]
+    arms = arms[np.sort(_first_rows(arms)[0])]
     upright = neutral_pose(root_height_m=body.root_height_m)
     feats = []
     for lo in range(0, len(arms), batch):
@@ -1176,11 +1193,29 @@ def arm_library(body, poses: np.ndarray, limb: str, *, batch: int = 8192
         root = pos[:, INDEX[joints[0]]]
         feats.append(np.concatenate([pos[:, INDEX[joints[2]]] - root, pos[:, INDEX[joints[3]]] - root], axis=1))
     f = np.concatenate(feats) if feats else np.zeros((0, 6))
-    _, first = np.unique(np.floor(f / ARM_LIBRARY_CELL_M).astype(np.int64), axis=0, return_index=True)
-    first = np.sort(first)
-    _, reps, group = np.unique(np.floor(f[first] / ARM_GROUP_CELL_M).astype(np.int64), axis=0,
-                               return_index=True, return_inverse=True)
-    return arms[first], group.reshape(-1).astype(np.int64), reps.astype(np.int64)
+    first = np.sort(_first_rows(np.floor(f / ARM_LIBRARY_CELL_M).astype(np.int64))[0])
+    cells = np.floor(f[first] / ARM_GROUP_CELL_M)
+    _, group = _first_rows(cells.astype(np.int64))
+    # each group's posture nearest the middle of its cell stands for it
+    off_centre = np.linalg.norm(f[first] - (cells + 0.5) * ARM_GROUP_CELL_M, axis=1)
+    order = np.lexsort((off_centre, group))
+    reps = order[np.r_[True, np.diff(group[order]) != 0]]
+    return arms[first], group, reps
+
+
+def _first_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows of 2-D ``a`` (bytewise): the index of each one's first row, and each row's distinct row.
+
+    Returns
+    -------
+    first : (K,) int64 ndarray
+    inverse : (N,) int64 ndarray
+        Values ``0 .. K-1``, indexing ``first``.
+    """
+    a = np.ascontiguousarray(a)
+    rows = a.view(np.dtype((np.void, a.dtype.itemsize * a.shape[1]))).ravel()
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+    return first.astype(np.int64), inverse.reshape(-1).astype(np.int64)
 
 
 def _submesh(body, triangles: np.ndarray):

@@ -359,20 +359,25 @@ def test_library_arm_rescues_an_arm_the_chosen_pose_lacks(small_tree):
 
     body = get_body("M04")
     tr = Tracker(small_tree, default_camera(), TrackerConfig())
-    angles, _, _ = tr._arm_library[1]
+    angles, _, reps = tr._arm_library[1]
     i = 0
     base = small_tree.poses[i].astype(np.float64)
-    # the library's right arm furthest from this pose's
+    # the library's right arm furthest from this pose's that does not stand for its group
     trial = np.repeat(base[None], len(angles), axis=0)
     trial[:, LIMB_CHANNELS[1]] = angles
-    far = int(np.argmax(np.linalg.norm(_arm_points(body, trial, "right arm") - _arm_points(body, base[None], "right arm"), axis=1)))
+    dist = np.linalg.norm(_arm_points(body, trial, "right arm") - _arm_points(body, base[None], "right arm"), axis=1)
+    dist[reps] = -1.0
+    far = int(np.argmax(dist))
     seen = trial[far]
     mask = render_silhouettes(body, seen[None], small_tree.camera)[0]
     fw = frame_weights(mask, config=tr.dist_config, max_offset=tr.max_offset)
     def sil(pose):
         return render_silhouettes(body, pose[None], tr._limb_cam)[0]
 
-    assert tr._leaves_unexplained(fw, sil(base), (0, 0)) and not tr._leaves_unexplained(fw, sil(seen), (0, 0))
+    assert tr._unexplained(fw, sil(seen), (0, 0)) is None
+    where = tr._unexplained(fw, sil(base), (0, 0))
+    shoulders = tr._limb_cam.project(contract_joints(forward_kinematics(body.skeleton, base[None])[0])[0][[3, 6]])
+    assert np.linalg.norm(where - shoulders[1]) < np.linalg.norm(where - shoulders[0])  # by the right arm
     pose, joints = tr._refine_limbs(fw, i, np.zeros(2), np.zeros(0, np.int64))  # no donor from the tree
     got, want = _arm_points(body, pose[None], "right arm")[0], _arm_points(body, seen[None], "right arm")[0]
     assert np.linalg.norm(got - want) < 0.5 * np.linalg.norm(_arm_points(body, base[None], "right arm")[0] - want)

@@ -273,10 +273,15 @@ def track(
     smooth: Optional[float] = typer.Option(None, "--smooth", min=0.0,
                                            help="Cutoff in Hz of the output's low-pass at rest (default 0.5; "
                                                 "higher follows sooner, 0: each frame's estimate as it is)."),
+    shadow: Optional[float] = typer.Option(None, "--shadow", min=0.01, max=1.0,
+                                           help="Darkest a shadow leaves the background, as a fraction of its "
+                                                "brightness (default 0.55; raise it, e.g. to 0.7, when dark "
+                                                "clothes before a bright wall are lost and shadows are soft)."),
 ) -> None:
     """Track a person: write one POSES.jsonl line per frame (see the contract)."""
     from rich.table import Table
 
+    from .background import BackgroundConfig
     from .pipeline import TrackJob, run_track
     from .tracker import TrackerConfig
 
@@ -287,7 +292,8 @@ def track(
                    silhouettes=silhouettes, fps=fps, mocap=mocap, max_frames=max_frames,
                    tracker=TrackerConfig(distance=distance, dynamics=dynamics,
                                          **({} if refine is None else {"refine_limbs": refine}),
-                                         **({} if smooth is None else {"smooth_hz": smooth})))
+                                         **({} if smooth is None else {"smooth_hz": smooth})),
+                   background_model=BackgroundConfig(**({} if shadow is None else {"shadow_ratio": shadow})))
     try:
         with _Bars() as bars:
             summary = run_track(job, progress=bars)

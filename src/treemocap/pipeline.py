@@ -11,7 +11,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from .background import BackgroundModel
+from .background import BackgroundConfig, BackgroundModel
 from .body import BodyModel, get_body, select_body
 from .camera import Camera, default_camera
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
@@ -45,6 +45,7 @@ class TrackJob:
     max_frames: int | None = None
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     tree: TreeConfig = field(default_factory=TreeConfig)
+    background_model: BackgroundConfig = field(default_factory=BackgroundConfig)
 
 
 @dataclass
@@ -168,7 +169,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                     raise ValueError(f"{job.background}: background frame {i} is {b.shape[1]}x{b.shape[0]}, "
                                      f"input is {w}x{h}")
         bg = BackgroundModel.from_frames(np.stack([_small(to_bgr(b, source=str(job.background)))
-                                                   for b in bg_frames]))
+                                                   for b in bg_frames]), config=job.background_model)
 
     def masks_of(frame: np.ndarray, idx: int) -> np.ndarray:
         if frame.shape[:2] != (h, w):

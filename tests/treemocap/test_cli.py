@@ -103,6 +103,8 @@ def test_bad_inputs_exit_2(scene, tmp_path, tiny_mocap):
                                 *base, "--distance", "chamfer"])
     assert "--refine" in _fail(["track", str(scene.video), "--background", str(scene.background),
                                 *base, "--refine", "-1"])
+    assert "--shadow" in _fail(["track", str(scene.video), "--background", str(scene.background),
+                                *base, "--shadow", "1.5"])
 
 
 def test_track_without_refinement(scene, tmp_path, tiny_mocap):
@@ -181,3 +183,21 @@ def test_score_bad_input_names_the_file_and_line(tracked, tmp_path):
     bad.write_text('{"frame": 0, "joints_3d": null}\n')
     res = runner.invoke(app, ["score", str(poses), str(bad)])
     assert res.exit_code == 2 and "no frame with a person" in res.output
+
+
+def test_shadow_ratio_reaches_the_background_model(scene, tmp_path, tiny_mocap, monkeypatch):
+    from treemocap import pipeline
+
+    seen = []
+    real = pipeline.BackgroundModel.from_frames
+
+    def spy(frames, *, config):
+        seen.append(config.shadow_ratio)
+        return real(frames, config=config)
+
+    monkeypatch.setattr(pipeline.BackgroundModel, "from_frames", spy)
+    res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background), "--body", "M04",
+                              "--mocap", str(tiny_mocap), "--out", str(tmp_path / "p.jsonl"), "--max-frames", "3",
+                              "--shadow", "0.7"])
+    assert res.exit_code == 0, res.output
+    assert seen == [0.7]

@@ -52,7 +52,7 @@ from .body import get_body
 from .camera import default_camera
 from .pipeline import TrackJob, run_track
 from .skeleton import CONTRACT_NAMES
-from .tracker import Tracker, TrackerConfig
+from .tracker import Tracker, TrackerConfig, arm_libraries_of
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree, load_tree
 from .video import iter_frames, open_source, read_background, to_bgr
 
@@ -567,6 +567,7 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
     from .synth import load_scene
 
     tree = load_tree(tree_path)
+    libraries = arm_libraries_of(tree)  # one tree for every run: its arm library once
     out = []
     for d in scene_dirs:
         scene = load_scene(d)
@@ -575,7 +576,7 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
         has_truth = np.all(np.isfinite(truth3), axis=(1, 2))
         for label, distance, dynamics in configs:
             tracker = Tracker(tree, scene.camera, TrackerConfig(distance=distance, dynamics=dynamics,
-                                                                **tracker_kwargs))
+                                                                **tracker_kwargs), arm_libraries=libraries)
             pred = np.full_like(truth3, np.nan)
             pred2 = np.full_like(truth2, np.nan)
             for i, m in enumerate(masks):

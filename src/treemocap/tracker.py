@@ -299,9 +299,12 @@ class Tracker:
     camera : Camera
         The input video's camera (any resolution; must be the tree's camera up to scale).
     config : TrackerConfig
+    arm_libraries : list, optional
+        :func:`arm_libraries_of` ``tree``, for trackers that share one tree (built if None).
     """
 
-    def __init__(self, tree: PoseTree, camera: Camera, config: TrackerConfig = TrackerConfig()) -> None:
+    def __init__(self, tree: PoseTree, camera: Camera, config: TrackerConfig = TrackerConfig(), *,
+                 arm_libraries: list | None = None) -> None:
         self.tree = tree
         self.camera = camera
         self.cam = camera.scaled(*TRACK_RESOLUTION)
@@ -344,7 +347,7 @@ class Tracker:
         self._limb_meshes = [_submesh(self._body, m) for m in moving]
         # bit k: the triangles that stay when limb k moves (one render gives every limb's rest)
         self._rest_bits = _group_bits([~m for m in moving])
-        self._arm_library = [arm_library(self._body, tree.poses, limb) for limb in ("left arm", "right arm")]
+        self._arm_library = arm_libraries if arm_libraries is not None else arm_libraries_of(tree)
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)
             self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
@@ -1201,6 +1204,12 @@ def arm_library(body, poses: np.ndarray, limb: str, *, batch: int = 8192
     order = np.lexsort((off_centre, group))
     reps = order[np.r_[True, np.diff(group[order]) != 0]]
     return arms[first], group, reps
+
+
+def arm_libraries_of(tree: PoseTree) -> list:
+    """:func:`arm_library` of the left and the right arm of ``tree``'s body and poses."""
+    body = get_body(tree.body_id)
+    return [arm_library(body, tree.poses, limb) for limb in ("left arm", "right arm")]
 
 
 def _first_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

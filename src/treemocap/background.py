@@ -32,6 +32,12 @@ gain is the median ratio ``I / mean_I`` over pixels on a sparse grid whose chrom
 the background (candidates for background; a shadow or the person are a minority there),
 clamped to :data:`GAIN_LIMITS`.
 
+White balance: a camera's automatic white balance scales the three channels apart, which
+moves every pixel's chromaticity (a 10% shift made the whole frame foreground). Each frame's
+channel gains are the medians of ``channel / mean channel`` over the non-dark pixels of the
+grid (the person is a minority there too), divided by their mean; where one differs from 1
+by more than :data:`WHITE_BALANCE_MIN` the frame is divided by them before the tests.
+
 Clean-up (:func:`clean_mask`): morphological opening then closing with elliptic kernels, keep
 the largest 8-connected component and any others of at least ``keep_fraction`` of its area,
 then fill holes (4-connected background regions not touching the image border) smaller than
@@ -54,6 +60,8 @@ GAIN_LIMITS = (0.5, 2.0)
 GAIN_GRID_STEP = 4
 #: Fewer sampled background candidates than this leave the gain at 1.
 GAIN_MIN_SAMPLES = 32
+#: Channel gains (white balance) closer to 1 than this are left alone.
+WHITE_BALANCE_MIN = 0.02
 
 
 @dataclass(frozen=True)
@@ -359,6 +367,7 @@ class BackgroundModel:
         self.mean_intensity: np.ndarray | None = None
         self.std_intensity: np.ndarray | None = None
         self.gain = 1.0
+        self.white_balance = np.ones(3)  # the last frame's B, G, R gains (mean 1)
 
     @classmethod
     def from_frames(cls, frames, *, config: BackgroundConfig = BackgroundConfig()) -> BackgroundModel:
@@ -420,6 +429,10 @@ class BackgroundModel:
         self.mean_chroma = np.ascontiguousarray(self.mean_chroma, dtype=np.float32)
         self.mean_intensity = np.ascontiguousarray(self.mean_intensity, dtype=np.float32)
         mu = self.mean_intensity
+        # mean B, G, R on the gain grid (chromaticity times intensity), for the white balance
+        s = GAIN_GRID_STEP
+        r, g = self.mean_chroma[::s, ::s, 0], self.mean_chroma[::s, ::s, 1]
+        self._grid_bgr = np.stack([1.0 - r - g, g, r], axis=-1) * mu[::s, ::s, None]
         self._box_mean = self._box(mu)
         self._box_var = np.maximum(self._box(mu * mu) - self._box_mean**2, 0.0)
         self._textured = self._box_var > np.float32(self.config.texture_std**2)
@@ -462,6 +475,21 @@ class BackgroundModel:
                            np.float32(cfg.chroma_threshold**2), np.float32(cfg.dark_intensity),
                            GAIN_GRID_STEP, GAIN_MIN_SAMPLES, *GAIN_LIMITS))
 
+    def _balanced(self, frame: np.ndarray) -> np.ndarray:
+        """``frame`` divided by its channel gains against the background (see *White balance*); sets :attr:`white_balance`."""
+        s = GAIN_GRID_STEP
+        grid = frame[::s, ::s].astype(np.float32)
+        bright = (grid.sum(axis=2) >= self.config.dark_intensity) & (self._grid_bgr.sum(axis=2) >= self.config.dark_intensity)
+        self.white_balance = np.ones(3)
+        if bright.sum() < GAIN_MIN_SAMPLES:
+            return frame
+        wb = np.median(grid[bright] / np.maximum(self._grid_bgr[bright], 1.0), axis=0)
+        wb = wb / wb.mean()
+        if np.abs(wb - 1.0).max() <= WHITE_BALANCE_MIN or not np.all(np.isfinite(wb)) or wb.min() <= 0:
+            return frame
+        self.white_balance = wb
+        return np.clip(frame / wb.astype(np.float32) + np.float32(0.5), 0, 255).astype(np.uint8)
+
     def raw_mask(self, frame: np.ndarray) -> np.ndarray:
         """Per-pixel foreground test, before clean-up; sets :attr:`gain`.
 
@@ -475,7 +503,7 @@ class BackgroundModel:
         (H, W) bool ndarray
         """
         self._check_fitted()
-        frame = _check_frame(frame, self.shape)
+        frame = self._balanced(_check_frame(frame, self.shape))
         cfg = self.config
         self.gain = self._gain(frame)
         out = np.empty(self.shape, np.bool_)
@@ -512,7 +540,8 @@ class BackgroundModel:
             Foreground of ``frame`` (these pixels are left alone).
         rate : float, optional
             Learning rate in [0, 1]; :attr:`BackgroundConfig.learning_rate` by default, and
-            0 does nothing. The frame's intensity is divided by its estimated gain first.
+            0 does nothing. The frame is white-balanced and its intensity divided by its
+            estimated gain first.
         """
         self._check_fitted()
         frame = _check_frame(frame, self.shape)
@@ -525,6 +554,7 @@ class BackgroundModel:
         if rho == 0:
             return
         cfg = self.config
+        frame = self._balanced(frame)
         chroma, intensity = _chroma_intensity(frame)
         intensity /= np.float32(self._gain(frame))
         w = np.where(mask, 0.0, rho).astype(np.float32)

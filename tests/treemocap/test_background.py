@@ -158,3 +158,16 @@ def test_texture_test_finds_a_person_in_the_backgrounds_own_colours():
     assert iou(model.apply(frame)) > 0.85
     assert iou(plain.apply(frame)) < 0.6
     assert model.apply(frame)[shadow].mean() < 0.05
+
+
+@pytest.mark.parametrize("balance", [(0.9, 1.0, 1.1), (1.1, 1.0, 0.9), (1.08, 0.95, 1.0)])
+def test_white_balance_shift_is_undone(scene, balance):
+    """An automatic white balance scales the channels apart; the silhouette must survive it."""
+    bg_frames, frames, person, _ = scene
+    model = bg.BackgroundModel.from_frames(bg_frames)
+    shifted = np.clip(frames[1] * np.array(balance, np.float32), 0, 255).astype(np.uint8)
+    assert _iou(model.apply(shifted), person) >= 0.95
+    want = np.array(balance) / np.mean(balance)
+    assert model.white_balance == pytest.approx(want, abs=0.02)
+    model.apply(frames[1])  # no shift: the frame is taken as it is
+    assert np.array_equal(model.white_balance, np.ones(3))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .skeleton import CONTRACT_NAMES
+from .skeleton import CONTRACT_NAMES, joints_from_dict
 
 #: A frame is "lost" when its mean joint error exceeds this, metres.
 LOST_M = 0.150
@@ -51,18 +51,6 @@ def read_truth(path: str | Path, n_frames: int | None = None) -> tuple[np.ndarra
     return _read_records(path, n_frames)
 
 
-def _joint_array(path: Path, ln: int, joints, dim: int) -> np.ndarray:
-    try:
-        a = np.array([joints[k] for k in CONTRACT_NAMES], dtype=np.float64)
-    except KeyError as e:
-        raise ValueError(f"{path}:{ln}: joint {e.args[0]} missing") from None
-    except (TypeError, ValueError):
-        raise ValueError(f"{path}:{ln}: joints must map names to lists of {dim} numbers") from None
-    if a.shape != (len(CONTRACT_NAMES), dim):
-        raise ValueError(f"{path}:{ln}: joints must map names to lists of {dim} numbers")
-    return a
-
-
 def _read_records(path: Path, n_frames: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     recs = {}
     if not path.is_file():
@@ -89,9 +77,9 @@ def _read_records(path: Path, n_frames: int | None) -> tuple[np.ndarray, np.ndar
         hidden[f] = bool(r.get("hidden", False))
         if not r.get("joints_3d") or r.get("visible", True) is False:
             continue
-        j3[f] = _joint_array(path, ln, r["joints_3d"], 3)
+        j3[f] = joints_from_dict(r["joints_3d"], source=f"{path}:{ln}")
         if r.get("joints_2d"):
-            j2[f] = _joint_array(path, ln, r["joints_2d"], 2)
+            j2[f] = joints_from_dict(r["joints_2d"], source=f"{path}:{ln}", key="joints_2d", dim=2)
     return j3, j2, hidden
 
 

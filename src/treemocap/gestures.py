@@ -28,7 +28,7 @@ from typing import Iterable, NamedTuple
 
 import numpy as np
 
-from .skeleton import CONTRACT_NAMES
+from .skeleton import CONTRACT_NAMES, joints_from_dict
 
 #: The paper's five motions, by their contract names.
 GESTURES: tuple[str, ...] = ("transform", "crouch", "side_step", "swing_right_arm",
@@ -441,28 +441,6 @@ def match_gestures(reference: list[GestureEvent], found: list[GestureEvent], *,
         else:
             missed.append(ref)
     return pairs, missed, free
-
-
-def joints_from_dict(joints_3d: dict, *, source: str = "joints_3d") -> np.ndarray:
-    """``(15, 3)`` float64 array of the contract joints from a POSES.jsonl ``joints_3d`` object.
-
-    Extra joints are ignored; a missing joint or a value that is not three finite numbers
-    raises ``ValueError`` naming ``source`` and the joint.
-    """
-    if not isinstance(joints_3d, dict):
-        raise ValueError(f"{source}: joints_3d must be an object or null, got {type(joints_3d).__name__}")
-    out = np.empty((len(CONTRACT_NAMES), 3))
-    for i, name in enumerate(CONTRACT_NAMES):
-        if name not in joints_3d:
-            raise ValueError(f"{source}: joints_3d lacks joint {name!r}")
-        v = joints_3d[name]
-        try:
-            out[i] = np.asarray(v, dtype=np.float64).reshape(3)
-        except (TypeError, ValueError):
-            raise ValueError(f"{source}: joint {name!r} must be [x, y, z], got {v!r}") from None
-        if not np.all(np.isfinite(out[i])):
-            raise ValueError(f"{source}: joint {name!r} is not finite: {v!r}")
-    return out
 
 
 def parse_pose_record(line: str, *, source: str = "<poses>") -> PoseFrame:

@@ -382,3 +382,25 @@ def _continuous_euler(ang):  # pragma: no cover - numba
 def rest_pose() -> np.ndarray:
     """(78,) float64 zero pose: root at the origin, every joint angle zero."""
     return np.zeros(POSE_DIM)
+
+
+def joints_from_dict(joints: dict, *, source: str = "joints_3d", key: str = "joints_3d", dim: int = 3) -> np.ndarray:
+    """``(15, dim)`` float64 array of the contract joints from a POSES.jsonl ``key`` object.
+
+    Extra joints are ignored; a missing joint or a value that is not ``dim`` finite numbers
+    raises ``ValueError`` naming ``source`` and the joint.
+    """
+    if not isinstance(joints, dict):
+        raise ValueError(f"{source}: {key} must be an object or null, got {type(joints).__name__}")
+    out = np.empty((len(CONTRACT_NAMES), dim))
+    for i, name in enumerate(CONTRACT_NAMES):
+        if name not in joints:
+            raise ValueError(f"{source}: {key} lacks joint {name!r}")
+        v = joints[name]
+        try:
+            out[i] = np.asarray(v, dtype=np.float64).reshape(dim)
+        except (TypeError, ValueError):
+            raise ValueError(f"{source}: joint {name!r} must be {dim} numbers, got {v!r}") from None
+        if not np.all(np.isfinite(out[i])):
+            raise ValueError(f"{source}: joint {name!r} is not finite: {v!r}")
+    return out

@@ -179,7 +179,7 @@ def test_score_bad_input_names_the_file_and_line(tracked, tmp_path):
     del rec["joints_3d"]["left_knee"]
     bad.write_text(json.dumps(rec) + "\n")
     res = runner.invoke(app, ["score", str(poses), str(bad)])
-    assert res.exit_code == 2 and "bad.jsonl:1: joint left_knee missing" in res.output
+    assert res.exit_code == 2 and "bad.jsonl:1: joints_3d lacks joint 'left_knee'" in res.output
     bad.write_text('{"frame": 0, "joints_3d": null}\n')
     res = runner.invoke(app, ["score", str(poses), str(bad)])
     assert res.exit_code == 2 and "no frame with a person" in res.output

@@ -179,7 +179,8 @@ def _gain(frame, mean_chroma, inv_var, mean_i, chroma_t2, dark, step, min_sample
 
 @numba.njit(cache=True)
 def _classify(frame, mean_chroma, inv_var, mean_i, inv_mean_i, inv_std_i, gain, chroma_t2, int_t, shadow,
-              highlight, dark, out):  # pragma: no cover - numba
+              highlight, dark, out, unsure):  # pragma: no cover - numba
+    # unsure: background by these tests, but darkened beyond the noise as by a shadow
     H, W = mean_i.shape
     one = np.float32(1.0)
     inv_gain = np.float32(1.0 / gain)
@@ -194,16 +195,19 @@ def _classify(frame, mean_chroma, inv_var, mean_i, inv_mean_i, inv_std_i, gain, 
             mu = mean_i[r, c]
             q = ig * inv_mean_i[r, c]
             di = (ig - mu) * inv_std_i[r, c]
+            unsure[r, c] = False
             if (q < shadow and di < -int_t) or (q > highlight and di > int_t):
                 out[r, c] = True
             elif i < dark or mu < dark_bg:
                 out[r, c] = False
+                unsure[r, c] = di < -int_t
             else:
                 inv = one / i
                 dr = rr * inv - mean_chroma[r, c, 0]
                 dg = g * inv - mean_chroma[r, c, 1]
                 s = min(q, one)
                 out[r, c] = (dr * dr * inv_var[r, c, 0] + dg * dg * inv_var[r, c, 1]) * (s * s) > chroma_t2
+                unsure[r, c] = not out[r, c] and di < -int_t
 
 
 def _chroma_intensity(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -502,18 +506,23 @@ class BackgroundModel:
         -------
         (H, W) bool ndarray
         """
+        return self._raw(frame)[0]
+
+    def _raw(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`raw_mask` and the pixels darkened as by a shadow that it left as background."""
         self._check_fitted()
         frame = self._balanced(_check_frame(frame, self.shape))
         cfg = self.config
         self.gain = self._gain(frame)
         out = np.empty(self.shape, np.bool_)
+        unsure = np.empty(self.shape, np.bool_)
         _classify(frame, self.mean_chroma, self._inv_var, self.mean_intensity, self._inv_mean, self._inv_std,
                   self.gain, np.float32(cfg.chroma_threshold**2), np.float32(cfg.intensity_threshold),
                   np.float32(cfg.shadow_ratio), np.float32(cfg.highlight_ratio),
-                  np.float32(cfg.dark_intensity), out)
+                  np.float32(cfg.dark_intensity), out, unsure)
         if max(cfg.texture_ncc, cfg.texture_ncc_dark) > -1:
             out |= self._texture_lost(frame)
-        return out
+        return out, unsure
 
     def apply(self, frame: np.ndarray) -> np.ndarray:
         """The person's silhouette in a frame.
@@ -528,7 +537,29 @@ class BackgroundModel:
         (H, W) bool ndarray
             :meth:`raw_mask` after :func:`clean_mask`.
         """
-        return clean_mask(self.raw_mask(frame), config=self.config)
+        return self.segment(frame)[0]
+
+    def segment(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The person's silhouette in a frame and the background pixels it is unsure of.
+
+        Parameters
+        ----------
+        frame : (H, W, 3) uint8 ndarray
+            BGR, the model's size.
+
+        Returns
+        -------
+        mask : (H, W) bool ndarray
+            As :meth:`apply`.
+        unsure : (H, W) bool ndarray
+            Pixels outside ``mask`` darker than the background beyond its noise but not
+            enough to rule out a shadow: a cast shadow, or a dark part of the person (dark
+            trousers before a lighter wall of the same hue) that the colour tests cannot
+            tell from one.
+        """
+        raw, unsure = self._raw(frame)
+        mask = clean_mask(raw, config=self.config)
+        return mask, unsure & ~mask
 
     def update(self, frame: np.ndarray, mask: np.ndarray, *, rate: float | None = None) -> None:
         """Blend a frame into the model at its background pixels (running mean and variance).

@@ -456,8 +456,8 @@ def prepare_scene(spec: BenchScene | Fig4Run, folder: str | Path, *, mocap_dir: 
     return scene
 
 
-def observed_masks(scene) -> list[np.ndarray]:
-    """The background-subtracted (240, 320) bool silhouettes of a scene, as ``track`` sees them."""
+def observed_masks(scene) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The background-subtracted (240, 320) bool silhouettes of a scene and their unsure pixels, as ``track`` sees them."""
 
     def small(frame: np.ndarray) -> np.ndarray:
         if frame.shape[1::-1] == TRACK_RESOLUTION:
@@ -467,7 +467,7 @@ def observed_masks(scene) -> list[np.ndarray]:
     bg = BackgroundModel.from_frames(np.stack([small(to_bgr(b)) for b in read_background(str(scene.background))]))
     src = open_source(str(scene.video))
     try:
-        return [bg.apply(small(to_bgr(f))) for f in iter_frames(src)]
+        return [bg.segment(small(to_bgr(f))) for f in iter_frames(src)]
     finally:
         src.release()
 
@@ -579,8 +579,8 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
                                                                 **tracker_kwargs), arm_libraries=libraries)
             pred = np.full_like(truth3, np.nan)
             pred2 = np.full_like(truth2, np.nan)
-            for i, m in enumerate(masks):
-                r = tracker.process_mask(m, i, i / scene.fps)
+            for i, (m, unsure) in enumerate(masks):
+                r = tracker.process_mask(m, i, i / scene.fps, unsure)
                 if r.joints_3d is not None:
                     pred[i], pred2[i] = r.joints_3d, r.joints_2d
             err = arm_errors(pred, truth3)[has_truth]

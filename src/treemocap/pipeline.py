@@ -171,12 +171,16 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
         bg = BackgroundModel.from_frames(np.stack([_small(to_bgr(b, source=str(job.background)))
                                                    for b in bg_frames]), config=job.background_model)
 
-    def masks_of(frame: np.ndarray, idx: int) -> np.ndarray:
+    def segment(frame: np.ndarray, idx: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """The frame's silhouette and its unsure background pixels (None for silhouette input)."""
         if frame.shape[:2] != (h, w):
             raise ValueError(f"{job.input}: frame {idx} is {frame.shape[1]}x{frame.shape[0]}, expected {w}x{h}")
         if job.silhouettes:
-            return _mask_of(frame)
-        return bg.apply(_small(to_bgr(frame, source=f"{job.input} frame {idx}")))
+            return _mask_of(frame), None
+        return bg.segment(_small(to_bgr(frame, source=f"{job.input} frame {idx}")))
+
+    def masks_of(frame: np.ndarray, idx: int) -> np.ndarray:
+        return segment(frame, idx)[0]
 
     body = _choose_body(job, camera, pending, frames_iter, masks_of, n_skip)
     tree, tree_path = get_tree(body, camera, mocap_dir=job.mocap, config=job.tree, progress=progress)
@@ -206,9 +210,9 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             if frame is None:
                 break
             t1 = time.perf_counter()
-            mask = masks_of(frame, idx)
+            mask, unsure = segment(frame, idx)
             t2 = time.perf_counter()
-            res = tracker.process_mask(mask, idx, idx / fps)
+            res = tracker.process_mask(mask, idx, idx / fps, unsure)
             t3 = time.perf_counter()
             res.ms = {"capture": (t1 - t0) * 1e3, "silhouette": (t2 - t1) * 1e3,
                       "pose": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}

@@ -73,6 +73,8 @@ LEVEL_FACTORS = (4, 2, 1)
 PYRAMID_THRESHOLD = 0.5
 #: The weight of mismatches inside the silhouette (Chen et al. use 5; the paper keeps it).
 DEFAULT_ALPHA = 5.0
+#: Weight factor of observed background pixels the background model was unsure of.
+DEFAULT_UNSURE_WEIGHT = 0.3
 #: The silhouette distances, named as on the command line.
 DISTANCE_KINDS = ("xor", "wxor", "nwxor")
 #: A skeleton pixel is a local maximum of D(~S) along some line with second difference at least
@@ -98,16 +100,22 @@ class DistanceConfig:
     alpha : float
         Weight of misses inside the silhouette relative to the outside distance term; 5 as in
         Chen et al. and the paper.
+    unsure_weight : float
+        Factor on the weight of observed background pixels marked unsure (see
+        :func:`level_weights`): 1 trusts them as background, 0 ignores them.
     """
 
     kind: DistanceKind = "nwxor"
     alpha: float = DEFAULT_ALPHA
+    unsure_weight: float = DEFAULT_UNSURE_WEIGHT
 
     def __post_init__(self) -> None:
         if self.kind not in DISTANCE_KINDS:
             raise ValueError(f"distance kind must be one of {DISTANCE_KINDS}, got {self.kind!r}")
         if not np.isfinite(self.alpha) or self.alpha < 0:
             raise ValueError(f"distance alpha must be a finite number >= 0, got {self.alpha!r}")
+        if not 0.0 <= self.unsure_weight <= 1.0:
+            raise ValueError(f"unsure_weight must be in [0, 1], got {self.unsure_weight!r}")
 
 
 # --------------------------------------------------------------------------- validation
@@ -763,7 +771,8 @@ class LevelWeights:
 
 
 def level_weights(
-    mask: np.ndarray, *, config: DistanceConfig = DistanceConfig(), max_offset: int = DEFAULT_MAX_OFFSET
+    mask: np.ndarray, *, config: DistanceConfig = DistanceConfig(), max_offset: int = DEFAULT_MAX_OFFSET,
+    unsure: np.ndarray | None = None,
 ) -> LevelWeights:
     """Weight map and prefix table of one observed silhouette, any shape.
 
@@ -773,6 +782,10 @@ def level_weights(
     config : DistanceConfig
     max_offset : int
         Largest offset :func:`distances` may apply, pixels; the table is padded by it.
+    unsure : (H, W) bool ndarray, optional
+        Background pixels the background model could not tell from the person (darkened as
+        by a shadow, see :class:`treemocap.background.BackgroundModel`); their weight is
+        multiplied by ``config.unsure_weight``.
 
     Returns
     -------
@@ -782,6 +795,11 @@ def level_weights(
     if int(max_offset) != max_offset or max_offset < 0:
         raise ValueError(f"max_offset must be an integer >= 0, got {max_offset!r}")
     weight = weight_map(mask, kind=config.kind, alpha=config.alpha)
+    if unsure is not None:
+        unsure = _check_mask(unsure, "unsure")
+        if unsure.shape != mask.shape:
+            raise ValueError(f"unsure must have the mask's shape {mask.shape}, got {unsure.shape}")
+        weight = np.where(unsure & ~mask, np.float32(config.unsure_weight), np.float32(1.0)) * weight
     prefix, const = _prefix_table(weight, mask, int(max_offset))
     return LevelWeights(mask, weight, prefix, float(const), int(max_offset))
 
@@ -798,7 +816,8 @@ class FrameWeights:
 
 
 def frame_weights(
-    mask: np.ndarray, *, config: DistanceConfig = DistanceConfig(), max_offset: int = DEFAULT_MAX_OFFSET
+    mask: np.ndarray, *, config: DistanceConfig = DistanceConfig(), max_offset: int = DEFAULT_MAX_OFFSET,
+    unsure: np.ndarray | None = None,
 ) -> FrameWeights:
     """Build the distance tables of an observed silhouette for all pyramid levels.
 
@@ -809,13 +828,17 @@ def frame_weights(
     config : DistanceConfig
     max_offset : int
         Largest offset in pixels of each level.
+    unsure : (H, W) bool ndarray, optional
+        As for :func:`level_weights`, at the finest level (its pyramid is taken).
 
     Returns
     -------
     FrameWeights
         ``levels[0]`` is H/4 x W/4, ``levels[2]`` is H x W.
     """
-    levels = tuple(level_weights(m, config=config, max_offset=max_offset) for m in pyramid(mask))
+    masks = pyramid(mask)
+    unsures = pyramid(unsure) if unsure is not None else (None,) * len(masks)
+    levels = tuple(level_weights(m, config=config, max_offset=max_offset, unsure=u) for m, u in zip(masks, unsures))
     return FrameWeights(levels, config)
 
 

@@ -29,7 +29,7 @@ from .body import PARTS, get_body
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_coverage, render_labels, render_silhouettes
-from .silhouette import (DistanceConfig, distances, distances_each, frame_weights, level_weights,
+from .silhouette import (DEFAULT_UNSURE_WEIGHT, DistanceConfig, distances, distances_each, frame_weights, level_weights,
                          distance_transform, mask_distances, pyramid, runs_bbox)
 from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
                        euler_zyx_to_matrix, forward_kinematics, matrix_to_euler_zyx, mirror_poses,
@@ -132,6 +132,9 @@ ARM_GROUPS_TRIED = 3
 ARM_RESCUE_PX = 20
 ARM_RESCUE_DIST_PX = 2.0
 ARM_LIBRARY_GAIN = 0.2
+#: A cast shadow on the floor reaches at most this far behind the subject's ground point, m;
+#: unsure pixels (:meth:`Tracker.process_mask`) over nearer floor are taken as background.
+SHADOW_REACH_M = 1.0
 _SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right_shoulder")]
 #: Depth from size (feet cut off): factors of the last depth tried, the posterior's poses
 #: scored, and the offset search radius (middle-level pixels).
@@ -197,6 +200,9 @@ class TrackerConfig:
         angles from one of the ``refine_limbs`` nodes nearest the frame at the top and at
         the bottom level, where that explains the silhouette better (a raised arm and a
         stride the database never held together); 0 reports the tree's pose as it is.
+    unsure_weight : float
+        Weight, relative to sure background, of the frame's pixels the background model
+        could not tell from the person (see :meth:`Tracker.process_mask`).
     smooth_hz : float
         Cutoff, Hz, of the low-pass over the reported pose of a subject at rest (the 1-euro
         filter of :class:`PoseSmoother`); 0 reports each frame's estimate as it is.
@@ -219,6 +225,7 @@ class TrackerConfig:
     adapt_scale: bool = True
     refine_top: int = 96
     refine_limbs: int = 12
+    unsure_weight: float = DEFAULT_UNSURE_WEIGHT
     smooth_hz: float = 0.5
     smooth_beta: float = 0.25
     frontal_bias: float = 3.0
@@ -311,7 +318,7 @@ class Tracker:
         self.config = config
         self.view = _TreeView(tree, config.frontal_bias, config.initial_bias)
         self.filter = TreeFilter(self.view, config.filter)
-        self.dist_config = DistanceConfig(kind=config.distance)
+        self.dist_config = DistanceConfig(kind=config.distance, unsure_weight=config.unsure_weight)
         r = config.offset_radius
         self.max_offset = int(r[0] * 4 + r[1] * 2 + r[2] + 2)
         self._anchor = np.asarray(tree.anchor, float)
@@ -333,6 +340,7 @@ class Tracker:
         self._facing: float | None = None  # yaw of the reported body front, radians
         self._turn = 0.0  # its rate, radians per second
         self._frames_lost = 0
+        self._unsure: np.ndarray | None = None  # the frame's unsure background pixels
         self._log_scale = 0.0  # log of subject size / model size
         self._heights: list[float] = []  # standing heights of frames with the head on top
         self._seen_heights: list[float] = []  # of every measurable frame
@@ -500,6 +508,19 @@ class Tracker:
         s = ((self._anchor - c) @ n) / (d @ n)
         return float((c + s * d)[1])
 
+    def _above_shadows(self, unsure: np.ndarray, G: np.ndarray) -> np.ndarray:
+        """``unsure`` (240, 320) without the rows that show the floor within ``SHADOW_REACH_M`` of ground point ``G``.
+
+        The subject's own floor shadow lies there; above, the floor behind the subject is too
+        far for it, and an unsure pixel is more likely a dark part of the person.
+        """
+        v = self.cam.project(G + SHADOW_REACH_M * self._view)[1]
+        if not np.isfinite(v) or self.cam.world_to_camera(G + SHADOW_REACH_M * self._view)[2] <= 0:
+            return unsure
+        out = unsure.copy()
+        out[max(int(math.floor(v)), 0):] = False
+        return out
+
     def canonical_mask(self, mask: np.ndarray, G: np.ndarray, k: float) -> np.ndarray:
         """Warp an observed (240, 320) mask into the canonical placement."""
         g = self.cam.project(G)
@@ -545,7 +566,8 @@ class Tracker:
 
         return lik
 
-    def process_mask(self, mask: np.ndarray, frame: int, time_s: float) -> FrameResult:
+    def process_mask(self, mask: np.ndarray, frame: int, time_s: float, unsure: np.ndarray | None = None
+                     ) -> FrameResult:
         """Track one observed silhouette.
 
         Parameters
@@ -554,6 +576,10 @@ class Tracker:
             Observed silhouette at the tracking resolution.
         frame : int
         time_s : float
+        unsure : (240, 320) bool ndarray, optional
+            Background pixels of ``mask`` that may be the person (a dark part the background
+            model read as shadow); they count less in the silhouette distance
+            (:attr:`treemocap.silhouette.DistanceConfig.unsure_weight`).
         """
         res = FrameResult(frame, time_s, mask=mask)
         self._dt = float(np.clip(time_s - self._last_time, 1 / 120, 1.0)) if self._last_time is not None else 1 / 30
@@ -574,6 +600,7 @@ class Tracker:
         if self.config.adapt_scale:
             self._measure_scale(mask)
         fresh = self.filter.nodes.size == 0
+        self._unsure = unsure
         res = self._track(res, mask, *gp)
         if fresh:
             # the first pose's own lowest point fixes the depth: redo the frame with it
@@ -595,7 +622,8 @@ class Tracker:
     def _track(self, res: FrameResult, mask: np.ndarray, G: np.ndarray, k: float) -> FrameResult:
         scale = math.exp(self._log_scale)
         canon = self.canonical_mask(mask, G, k / scale)
-        fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset)
+        unsure = None if self._unsure is None else self.canonical_mask(self._above_shadows(self._unsure, G), G, k / scale)
+        fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset, unsure=unsure)
         found: dict = {}
         lik = self._likelihood(fw, found)
         cfg = self.config

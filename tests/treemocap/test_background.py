@@ -171,3 +171,34 @@ def test_white_balance_shift_is_undone(scene, balance):
     assert model.white_balance == pytest.approx(want, abs=0.02)
     model.apply(frames[1])  # no shift: the frame is taken as it is
     assert np.array_equal(model.white_balance, np.ones(3))
+
+
+def test_segment_marks_the_shadow_unsure_not_the_untouched_background(scene):
+    bg_frames, frames, person, _ = scene
+    model = bg.BackgroundModel.from_frames(bg_frames)
+    mask, unsure = model.segment(frames[1])
+    assert np.array_equal(mask, model.apply(frames[1]))
+    assert not (mask & unsure).any()
+    core = np.zeros((H, W), np.uint8)
+    cv2.ellipse(core, (230, 215), (40, 10), 0, 0, 360, 1, -1)  # the shadow's dark middle
+    core = core.astype(bool) & ~person
+    far = np.ones((H, W), bool)
+    far[150:, 150:] = False  # nowhere near the shadow
+    far &= ~cv2.dilate(person.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    assert unsure[core].mean() > 0.3  # the rest: foreground to the texture test, dropped by the clean-up
+    assert unsure[far].mean() < 0.01
+
+
+def test_a_dark_patch_of_the_backgrounds_hue_is_unsure():
+    """Grey trousers before a lighter grey wall: background to every colour test, unsure."""
+    rng = np.random.default_rng(5)
+    base = np.full((H, W, 3), 150.0, np.float32)
+    bg_frames = np.stack([_shot(base, 1.0, rng) for _ in range(10)])
+    legs = np.zeros((H, W), bool)
+    legs[120:220, 140:180] = True
+    frame = base.copy()
+    frame[legs] = 105.0  # 0.7 of the wall: within the shadow ratio
+    mask, unsure = bg.BackgroundModel.from_frames(bg_frames).segment(_shot(frame, 1.0, rng))
+    assert mask[legs].mean() < 0.05
+    assert unsure[legs].mean() > 0.95
+    assert unsure[~legs].mean() < 0.01

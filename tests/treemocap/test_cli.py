@@ -123,10 +123,10 @@ def test_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypa
 
     real = tracker.Tracker.process_mask
 
-    def boom(self, mask, frame, time_s):
+    def boom(self, mask, frame, time_s, unsure=None):
         if frame == 5:
             raise ValueError("frame 5: injected failure")
-        return real(self, mask, frame, time_s)
+        return real(self, mask, frame, time_s, unsure)
 
     monkeypatch.setattr(tracker.Tracker, "process_mask", boom)
     out = tmp_path / "p.jsonl"

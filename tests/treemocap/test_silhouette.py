@@ -250,3 +250,29 @@ def test_distances_each_equals_distances_per_silhouette():
         sil.distances_each(lw, None, runs, idx, offs[:2])
     with pytest.raises(ValueError, match="at most 4"):
         sil.distances_each(lw, None, runs, idx, offs * 2)
+
+
+def test_unsure_background_pixels_weigh_less():
+    """A model limb over unsure background costs unsure_weight of what it costs over sure background."""
+    obs = np.zeros((60, 80), bool)
+    obs[10:50, 30:45] = True
+    unsure = np.zeros_like(obs)
+    unsure[20:50, 45:60] = True
+    unsure[10:50, 30:45] = True  # inside the silhouette: no effect
+    model = obs.copy()
+    model[25:45, 45:55] = True  # a limb out over the unsure pixels
+    for w in (0.0, 0.3, 1.0):
+        cfg = sil.DistanceConfig(kind="xor", unsure_weight=w)
+        sure = sil.level_weights(obs, config=cfg)
+        lw = sil.level_weights(obs, config=cfg, unsure=unsure)
+        assert np.array_equal(lw.weight[obs], sure.weight[obs])
+        d_sure = sil.mask_distances(sure, None, model[None])[0]
+        d = sil.mask_distances(lw, None, model[None])[0]
+        assert d == pytest.approx(w * d_sure, rel=1e-6, abs=1e-12)
+    fw = sil.frame_weights(np.kron(obs, np.ones((4, 4), bool)), unsure=np.kron(unsure, np.ones((4, 4), bool)))
+    assert fw.levels[0].weight[30, 50] == pytest.approx(sil.DEFAULT_UNSURE_WEIGHT * sil.frame_weights(
+        np.kron(obs, np.ones((4, 4), bool))).levels[0].weight[30, 50])
+    with pytest.raises(ValueError, match="unsure"):
+        sil.level_weights(obs, unsure=unsure[:, :40])
+    with pytest.raises(ValueError, match="unsure_weight"):
+        sil.DistanceConfig(unsure_weight=1.5)

@@ -8,7 +8,7 @@ from treemocap.camera import Camera, default_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
-from treemocap.tracker import (Tracker, TrackerConfig, contact_by_heading, estimate_height, median_column,
+from treemocap.tracker import (SHADOW_REACH_M, Tracker, TrackerConfig, contact_by_heading, estimate_height, median_column,
                                occluded_mask)
 
 
@@ -382,3 +382,39 @@ def test_library_arm_rescues_an_arm_the_chosen_pose_lacks(small_tree):
     got, want = _arm_points(body, pose[None], "right arm")[0], _arm_points(body, seen[None], "right arm")[0]
     assert np.linalg.norm(got - want) < 0.5 * np.linalg.norm(_arm_points(body, base[None], "right arm")[0] - want)
     assert np.allclose(joints, contract_joints(forward_kinematics(body.skeleton, pose[None])[0])[0])
+
+
+def test_unsure_trousers_are_not_taken_for_background(small_tree, shared_mocap):
+    """Thighs the background model read as shadow: marked unsure, they cost the right pose less."""
+    body = get_body("M04")
+    cam, masks, truth, _ = _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 20, 6))
+    cut = masks.copy()
+    unsure = np.zeros_like(masks)
+    for i, m in enumerate(masks):
+        rows = np.flatnonzero(m.any(axis=1))
+        band = slice(rows[0] + int(0.5 * rows.size), rows[0] + int(0.7 * rows.size))
+        unsure[i, band] = m[band]
+        cut[i, band] = False
+
+    def error(with_unsure: bool) -> float:
+        tr = Tracker(small_tree, cam)
+        out = []
+        for i, m in enumerate(cut):
+            r = tr.process_mask(m, i, i / 30, unsure[i] if with_unsure else None)
+            out.append(np.linalg.norm(r.joints_3d - truth[i], axis=1).mean())
+        return float(np.mean(out))
+
+    with_unsure, without = error(True), error(False)
+    assert with_unsure < 0.9 * without, (with_unsure, without)  # 89 vs 110 mm when written
+
+
+def test_unsure_pixels_over_the_floor_near_the_feet_are_dropped(small_tree):
+    cam = default_camera()
+    tr = Tracker(small_tree, cam)
+    G = np.zeros(3)
+    kept = tr._above_shadows(np.ones((240, 320), bool), G)
+    far = tr.cam.project(G + np.array([0.0, 0.0, -SHADOW_REACH_M]))[1]  # floor behind the subject
+    feet = tr.cam.project(G)[1]
+    assert kept[: int(far) - 1].all()
+    assert not kept[int(far) + 1:].any()
+    assert far < feet

@@ -40,7 +40,8 @@ by more than :data:`WHITE_BALANCE_MIN` the frame is divided by them before the t
 
 Clean-up (:func:`clean_mask`): morphological opening then closing with elliptic kernels, keep
 the largest 8-connected component and any others of at least ``keep_fraction`` of its area,
-then fill holes (4-connected background regions not touching the image border) smaller than
+and those the unsure pixels (see :meth:`BackgroundModel.segment`) join to the largest unless
+they are small or mostly darker than the background (a shadow's core), then fill holes (4-connected background regions not touching the image border) smaller than
 ``max_hole_fraction`` of the silhouette area; larger holes, such as the gap between an arm
 akimbo and the torso, stay.
 """
@@ -89,6 +90,9 @@ class BackgroundConfig:
         the largest only.
     max_hole_fraction : float
         Holes smaller than this fraction of the silhouette area are filled.
+    min_join_area : int
+        Fewest pixels of a component that unsure pixels join to the largest for it to be
+        kept (see :func:`clean_mask`).
     learning_rate : float
         Rate of :meth:`BackgroundModel.update` at background pixels; 0 (default) freezes the
         model.
@@ -119,6 +123,7 @@ class BackgroundConfig:
     close_radius: int = 2
     keep_fraction: float = 1.0
     max_hole_fraction: float = 0.02
+    min_join_area: int = 12
     learning_rate: float = 0.0
     texture_ncc: float = 0.4
     texture_ncc_dark: float = 0.25
@@ -138,6 +143,8 @@ class BackgroundConfig:
         if not 0 < self.keep_fraction <= 1 or not 0 <= self.max_hole_fraction or not 0 <= self.learning_rate <= 1:
             raise ValueError("BackgroundConfig needs keep_fraction in (0, 1], max_hole_fraction >= 0, "
                              "learning_rate in [0, 1]")
+        if self.min_join_area < 1:
+            raise ValueError(f"BackgroundConfig.min_join_area must be >= 1, got {self.min_join_area!r}")
 
 
 def _check_frame(frame: np.ndarray, shape: tuple[int, int] | None = None, name: str = "frame") -> np.ndarray:
@@ -179,8 +186,9 @@ def _gain(frame, mean_chroma, inv_var, mean_i, chroma_t2, dark, step, min_sample
 
 @numba.njit(cache=True)
 def _classify(frame, mean_chroma, inv_var, mean_i, inv_mean_i, inv_std_i, gain, chroma_t2, int_t, shadow,
-              highlight, dark, out, unsure):  # pragma: no cover - numba
-    # unsure: background by these tests, but darkened beyond the noise as by a shadow
+              highlight, dark, out, unsure, shade):  # pragma: no cover - numba
+    # unsure: background by these tests, but darkened beyond the noise as by a shadow;
+    # shade: foreground and darker than the background (a shadow's core or rim, dark cloth)
     H, W = mean_i.shape
     one = np.float32(1.0)
     inv_gain = np.float32(1.0 / gain)
@@ -195,19 +203,18 @@ def _classify(frame, mean_chroma, inv_var, mean_i, inv_mean_i, inv_std_i, gain, 
             mu = mean_i[r, c]
             q = ig * inv_mean_i[r, c]
             di = (ig - mu) * inv_std_i[r, c]
-            unsure[r, c] = False
             if (q < shadow and di < -int_t) or (q > highlight and di > int_t):
                 out[r, c] = True
             elif i < dark or mu < dark_bg:
                 out[r, c] = False
-                unsure[r, c] = di < -int_t
             else:
                 inv = one / i
                 dr = rr * inv - mean_chroma[r, c, 0]
                 dg = g * inv - mean_chroma[r, c, 1]
                 s = min(q, one)
                 out[r, c] = (dr * dr * inv_var[r, c, 0] + dg * dg * inv_var[r, c, 1]) * (s * s) > chroma_t2
-                unsure[r, c] = not out[r, c] and di < -int_t
+            unsure[r, c] = not out[r, c] and di < -int_t
+            shade[r, c] = out[r, c] and q < one
 
 
 def _chroma_intensity(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -295,19 +302,36 @@ def _run_components(mask, value, reach):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
-def _select_and_fill(mask, keep_fraction, max_hole_fraction):  # pragma: no cover - numba
+def _select_and_fill(mask, bridge, shade, keep_fraction, max_hole_fraction, min_area):  # pragma: no cover - numba
+    # Components of mask at least keep_fraction of the largest, and those that bridge (a
+    # superset of mask) joins to the largest, of min_area, not mostly shade.
     H, W = mask.shape
     out = np.zeros((H, W), np.bool_)
     row, start, end, label, m, area, border = _run_components(mask, 1, 1)
     if m == 0:
         return out
-    need = keep_fraction * area.max()
+    brow, bstart, bend, blabel, bm, _, _ = _run_components(bridge, 1, 1)
+    joined = np.empty((H, W), np.int32)
+    for i in range(brow.size):
+        joined[brow[i], bstart[i]:bend[i]] = blabel[i]
+    group = np.full(m, -1, np.int32)
+    shaded = np.zeros(m, np.int64)
+    for i in range(row.size):
+        k = label[i]
+        group[k] = joined[row[i], start[i]]
+        for c in range(start[i], end[i]):
+            if shade[row[i], c]:
+                shaded[k] += 1
+    main = np.argmax(area)
+    need = keep_fraction * area[main]
+    keep = np.zeros(m, np.bool_)
     total = 0
     for k in range(m):
-        if area[k] >= need:
+        keep[k] = area[k] >= need or (group[k] == group[main] and area[k] >= min_area and 2 * shaded[k] < area[k])
+        if keep[k]:
             total += area[k]
     for i in range(row.size):
-        if area[label[i]] >= need:
+        if keep[label[i]]:
             out[row[i], start[i]:end[i]] = True
     if max_hole_fraction <= 0:
         return out
@@ -320,13 +344,22 @@ def _select_and_fill(mask, keep_fraction, max_hole_fraction):  # pragma: no cove
     return out
 
 
-def clean_mask(mask: np.ndarray, *, config: BackgroundConfig = BackgroundConfig()) -> np.ndarray:
+def clean_mask(mask: np.ndarray, *, config: BackgroundConfig = BackgroundConfig(),
+               unsure: np.ndarray | None = None, shade: np.ndarray | None = None) -> np.ndarray:
     """Morphological clean-up of a raw foreground mask (see the module docstring).
 
     Parameters
     ----------
     mask : (H, W) bool ndarray
     config : BackgroundConfig
+    unsure : (H, W) bool ndarray, optional
+        Background pixels that may be the person (:meth:`BackgroundModel.segment`). A
+        component they join to the largest is kept with it (white shoes below grey trousers
+        on grey paving) if it has ``config.min_join_area`` pixels, most of them not in
+        ``shade``; the unsure pixels themselves are not kept.
+    shade : (H, W) bool ndarray, optional
+        Pixels of ``mask`` that are foreground only for being darker than a shadow may make
+        them (a shadow's core, which the shadow's unsure rim joins to the feet).
 
     Returns
     -------
@@ -341,7 +374,15 @@ def clean_mask(mask: np.ndarray, *, config: BackgroundConfig = BackgroundConfig(
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse(config.open_radius))
     if config.close_radius > 0:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _ellipse(config.close_radius))
-    return _select_and_fill(m, float(config.keep_fraction), float(config.max_hole_fraction))
+    extra = {}
+    for name, a in (("unsure", unsure), ("shade", shade)):
+        a = np.zeros(mask.shape, np.bool_) if a is None else np.asarray(a)
+        if a.shape != mask.shape or a.dtype != np.bool_:
+            raise ValueError(f"{name} must be a {mask.shape} bool array, got {a.dtype} of shape {a.shape}")
+        extra[name] = np.ascontiguousarray(a)
+    bridge = m | extra["unsure"].view(np.uint8)
+    return _select_and_fill(m, bridge, extra["shade"], float(config.keep_fraction),
+                            float(config.max_hole_fraction), int(config.min_join_area))
 
 
 # --------------------------------------------------------------------------- model
@@ -445,8 +486,9 @@ class BackgroundModel:
         k = 2 * self.config.texture_radius + 1
         return cv2.boxFilter(image, -1, (k, k), borderType=cv2.BORDER_REFLECT)
 
-    def _texture_lost(self, frame: np.ndarray) -> np.ndarray:
-        """(H, W) bool: textured background whose texture the frame does not show."""
+    def _texture_lost(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W) bool: textured background whose texture the frame does not show; and (H, W)
+        bool: pixels darker than the background."""
         cfg = self.config
         i = frame.sum(axis=2, dtype=np.float32) * np.float32(1.0 / self.gain)
         mu = self.mean_intensity
@@ -455,8 +497,9 @@ class BackgroundModel:
         cov = self._box(i * mu) - mf * self._box_mean
         ncc = cov / np.sqrt(var_f * self._box_var + np.float32(1e-6))
         changed = np.abs(i - mu) > np.float32(cfg.texture_diff) * self.std_intensity
-        limit = np.where(i < mu, np.float32(cfg.texture_ncc_dark), np.float32(cfg.texture_ncc))
-        return self._textured & changed & (ncc < limit)
+        darker = i < mu
+        limit = np.where(darker, np.float32(cfg.texture_ncc_dark), np.float32(cfg.texture_ncc))
+        return self._textured & changed & (ncc < limit), darker
 
     def estimate_gain(self, frame: np.ndarray) -> float:
         """Global gain of a frame relative to the background (1 = unchanged).
@@ -508,21 +551,25 @@ class BackgroundModel:
         """
         return self._raw(frame)[0]
 
-    def _raw(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`raw_mask` and the pixels darkened as by a shadow that it left as background."""
+    def _raw(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`raw_mask`, the pixels darkened as by a shadow that it left as background, and
+        those it took for foreground only for being darker than a shadow may make them."""
         self._check_fitted()
         frame = self._balanced(_check_frame(frame, self.shape))
         cfg = self.config
         self.gain = self._gain(frame)
         out = np.empty(self.shape, np.bool_)
         unsure = np.empty(self.shape, np.bool_)
+        shade = np.empty(self.shape, np.bool_)
         _classify(frame, self.mean_chroma, self._inv_var, self.mean_intensity, self._inv_mean, self._inv_std,
                   self.gain, np.float32(cfg.chroma_threshold**2), np.float32(cfg.intensity_threshold),
                   np.float32(cfg.shadow_ratio), np.float32(cfg.highlight_ratio),
-                  np.float32(cfg.dark_intensity), out, unsure)
+                  np.float32(cfg.dark_intensity), out, unsure, shade)
         if max(cfg.texture_ncc, cfg.texture_ncc_dark) > -1:
-            out |= self._texture_lost(frame)
-        return out, unsure
+            lost, darker = self._texture_lost(frame)
+            out |= lost
+            shade |= lost & darker
+        return out, unsure, shade
 
     def apply(self, frame: np.ndarray) -> np.ndarray:
         """The person's silhouette in a frame.
@@ -557,8 +604,8 @@ class BackgroundModel:
             trousers before a lighter wall of the same hue) that the colour tests cannot
             tell from one.
         """
-        raw, unsure = self._raw(frame)
-        mask = clean_mask(raw, config=self.config)
+        raw, unsure, shade = self._raw(frame)
+        mask = clean_mask(raw, config=self.config, unsure=unsure, shade=shade)
         return mask, unsure & ~mask
 
     def update(self, frame: np.ndarray, mask: np.ndarray, *, rate: float | None = None) -> None:

@@ -128,6 +128,32 @@ def test_clean_mask_components_and_holes():
     assert not bg.clean_mask(np.zeros((10, 10), bool)).any()
 
 
+def test_clean_mask_keeps_what_unsure_pixels_join_to_the_person():
+    """Trousers read as shadow cut the shoes off; the unsure trousers join them back, not a shadow's core."""
+    mask = np.zeros((100, 100), bool)
+    mask[5:50, 40:60] = True  # torso and head
+    unsure = np.zeros_like(mask)
+    unsure[50:85, 42:58] = True  # the trousers
+    unsure[85:99, 20:80] = True  # the floor shadow around the feet
+    mask[85:90, 40:48] = mask[85:90, 52:60] = True  # white shoes
+    mask[93:97, 25:35] = True  # the shadow's darker core
+    shade = np.zeros_like(mask)
+    shade[93:97, 25:35] = True
+    mask[2:4, 2:5] = True  # a speck, joined by nothing
+    cfg = bg.BackgroundConfig(open_radius=0, close_radius=0)
+    out = bg.clean_mask(mask, config=cfg, unsure=unsure, shade=shade)
+    assert out[85:90, 40:48].all() and out[85:90, 52:60].all()
+    assert not out[93:97, 25:35].any()
+    assert not out[unsure & ~mask].any()
+    assert not out[2:4, 2:5].any()
+    assert np.array_equal(bg.clean_mask(mask, config=cfg), bg.clean_mask(mask, config=cfg, unsure=np.zeros_like(mask)))
+    assert not bg.clean_mask(mask, config=cfg)[85:90, 40:48].any()  # without: the largest part only
+    small = bg.BackgroundConfig(open_radius=0, close_radius=0, min_join_area=41)
+    assert not bg.clean_mask(mask, config=small, unsure=unsure, shade=shade)[85:90, 40:48].any()
+    with pytest.raises(ValueError, match="unsure"):
+        bg.clean_mask(mask, unsure=unsure[:50])
+
+
 def test_config_validates():
     with pytest.raises(ValueError, match="shadow_ratio"):
         bg.BackgroundConfig(shadow_ratio=1.5)

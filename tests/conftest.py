@@ -8,6 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# Timing belongs in the benchmarks: the first example of a property test also pays for Numba
+# compiles and cache loads, which a per-example deadline would report as a failure. The
+# examples are drawn the same way on every run, so a clean checkout tests what was tested;
+# HYPOTHESIS_RANDOM=1 explores new ones.
+settings.register_profile("treemocap", deadline=None, derandomize=not os.environ.get("HYPOTHESIS_RANDOM"))
+settings.load_profile("treemocap")
 
 SHARED_MOCAP = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap"
 #: Clips of the tiny mocap folder used by end-to-end tests (small, varied, not held out).

@@ -22,6 +22,11 @@ foreground when
   and keeps the correlation; a person in front replaces it, even in the background's own
   colours (dark trousers on grey gravel, skin before a tabby cat's fur).
 
+Unsure pixels (:meth:`BackgroundModel.segment`): background pixels darkened beyond the noise
+but within the shadow ratio. They are a cast shadow, or a dark part of the person before a
+lighter background of the same hue, which no per-pixel colour test can tell apart; the
+clean-up and the silhouette distance treat them as neither sure background nor person.
+
 Under a shadow the chromaticity of a darker pixel is noisier: its chroma variance is scaled by
 ``1 / ratio**2`` (sensor noise over a smaller intensity). Where the background or the frame is
 darker than :attr:`BackgroundConfig.dark_intensity`, chromaticity is meaningless and only the
@@ -553,7 +558,7 @@ class BackgroundModel:
 
     def _raw(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`raw_mask`, the pixels darkened as by a shadow that it left as background, and
-        those it took for foreground only for being darker than a shadow may make them."""
+        its foreground pixels that are darker than the background."""
         self._check_fitted()
         frame = self._balanced(_check_frame(frame, self.shape))
         cfg = self.config
@@ -582,7 +587,7 @@ class BackgroundModel:
         Returns
         -------
         (H, W) bool ndarray
-            :meth:`raw_mask` after :func:`clean_mask`.
+            :meth:`raw_mask` after :func:`clean_mask` (the mask of :meth:`segment`).
         """
         return self.segment(frame)[0]
 

@@ -12,6 +12,9 @@ with one of three per-pixel weights ``d(k)``, all computed from the observed sil
 * ``"nwxor"`` (the paper's normalized core-weighted XOR, eq. 7):
   ``d(k) = D(S_i)(k) + alpha * D(~S_i)(k) / (D(~S_i)(k) + D(S_skl)(k))``.
 
+Observed background pixels that the background model marks unsure (they may be a dark part
+of the person read as shadow) have ``d(k)`` multiplied by ``DistanceConfig.unsure_weight``.
+
 ``D(S_i)`` is the Euclidean distance transform of the silhouette: zero inside, the distance
 in pixels to the nearest silhouette pixel outside. ``D(~S_i)`` is zero outside and, inside,
 the distance to the nearest background pixel. ``S_skl`` is the shape skeleton, the ridge of

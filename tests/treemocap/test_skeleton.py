@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -113,6 +113,7 @@ def test_mirror_tables_pair_left_with_right():
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**31 - 1))
+@example(693)
 def test_continuous_euler_keeps_rotations_and_makes_curves_smooth(seed):
     from treemocap.skeleton import continuous_euler, euler_zyx_to_matrix, matrix_to_euler_zyx, wrap_angles
 
@@ -120,6 +121,8 @@ def test_continuous_euler_keeps_rotations_and_makes_curves_smooth(seed):
     # a smooth motion of every joint, through +-180 degrees and past y = +-90 degrees
     t = np.linspace(0.0, 1.0, 60)[:, None]
     smooth = rng.uniform(-3, 3, 75) + rng.uniform(-6, 6, 75) * t
+    # at gimbal lock itself only z - x is defined (seed 693 passes within 1e-4 of it)
+    assume(np.abs(np.cos(smooth.reshape(60, 25, 3)[..., 1])).min() > 1e-3)
     poses = np.zeros((60, POSE_DIM))
     poses[:, :3] = rng.normal(size=3)
     # as a tracker reports them: each frame's principal Euler triple

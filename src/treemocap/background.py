@@ -46,7 +46,8 @@ by more than :data:`WHITE_BALANCE_MIN` the frame is divided by them before the t
 Clean-up (:func:`clean_mask`): morphological opening then closing with elliptic kernels, keep
 the largest 8-connected component and any others of at least ``keep_fraction`` of its area,
 and those the unsure pixels (see :meth:`BackgroundModel.segment`) join to the largest unless
-they are small or mostly darker than the background (a shadow's core), then fill holes (4-connected background regions not touching the image border) smaller than
+they are small or mostly darker than the background (a shadow's core), then fill holes
+(4-connected background regions not touching the image border) smaller than
 ``max_hole_fraction`` of the silhouette area; larger holes, such as the gap between an arm
 akimbo and the torso, stay.
 """
@@ -315,7 +316,7 @@ def _select_and_fill(mask, bridge, shade, keep_fraction, max_hole_fraction, min_
     row, start, end, label, m, area, border = _run_components(mask, 1, 1)
     if m == 0:
         return out
-    brow, bstart, bend, blabel, bm, _, _ = _run_components(bridge, 1, 1)
+    brow, bstart, bend, blabel, _, _, _ = _run_components(bridge, 1, 1)
     joined = np.empty((H, W), np.int32)
     for i in range(brow.size):
         joined[brow[i], bstart[i]:bend[i]] = blabel[i]
@@ -363,8 +364,8 @@ def clean_mask(mask: np.ndarray, *, config: BackgroundConfig = BackgroundConfig(
         on grey paving) if it has ``config.min_join_area`` pixels, most of them not in
         ``shade``; the unsure pixels themselves are not kept.
     shade : (H, W) bool ndarray, optional
-        Pixels of ``mask`` that are foreground only for being darker than a shadow may make
-        them (a shadow's core, which the shadow's unsure rim joins to the feet).
+        Pixels of ``mask`` darker than the background (a shadow's core, which the shadow's
+        unsure rim joins to the feet, or dark cloth).
 
     Returns
     -------
@@ -379,15 +380,19 @@ def clean_mask(mask: np.ndarray, *, config: BackgroundConfig = BackgroundConfig(
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse(config.open_radius))
     if config.close_radius > 0:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _ellipse(config.close_radius))
-    extra = {}
-    for name, a in (("unsure", unsure), ("shade", shade)):
-        a = np.zeros(mask.shape, np.bool_) if a is None else np.asarray(a)
-        if a.shape != mask.shape or a.dtype != np.bool_:
-            raise ValueError(f"{name} must be a {mask.shape} bool array, got {a.dtype} of shape {a.shape}")
-        extra[name] = np.ascontiguousarray(a)
-    bridge = m | extra["unsure"].view(np.uint8)
-    return _select_and_fill(m, bridge, extra["shade"], float(config.keep_fraction),
+    unsure, shade = (_like(a, mask, name) for a, name in ((unsure, "unsure"), (shade, "shade")))
+    return _select_and_fill(m, m | unsure.view(np.uint8), shade, float(config.keep_fraction),
                             float(config.max_hole_fraction), int(config.min_join_area))
+
+
+def _like(a: np.ndarray | None, mask: np.ndarray, name: str) -> np.ndarray:
+    """Optional bool array ``a`` of ``mask``'s shape, contiguous (all False when None)."""
+    if a is None:
+        return np.zeros(mask.shape, np.bool_)
+    a = np.asarray(a)
+    if a.shape != mask.shape or a.dtype != np.bool_:
+        raise ValueError(f"{name} must be a {mask.shape} bool array, got {a.dtype} of shape {a.shape}")
+    return np.ascontiguousarray(a)
 
 
 # --------------------------------------------------------------------------- model

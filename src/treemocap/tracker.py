@@ -340,7 +340,6 @@ class Tracker:
         self._facing: float | None = None  # yaw of the reported body front, radians
         self._turn = 0.0  # its rate, radians per second
         self._frames_lost = 0
-        self._unsure: np.ndarray | None = None  # the frame's unsure background pixels
         self._log_scale = 0.0  # log of subject size / model size
         self._heights: list[float] = []  # standing heights of frames with the head on top
         self._seen_heights: list[float] = []  # of every measurable frame
@@ -600,15 +599,14 @@ class Tracker:
         if self.config.adapt_scale:
             self._measure_scale(mask)
         fresh = self.filter.nodes.size == 0
-        self._unsure = unsure
-        res = self._track(res, mask, *gp)
+        res = self._track(res, mask, unsure, *gp)
         if fresh:
             # the first pose's own lowest point fixes the depth: redo the frame with it
             self.filter.reset()
             self._depth = self._prev_depth = None
             gp = self.ground_position(mask)
             if gp is not None:
-                res = self._track(FrameResult(frame, time_s, mask=mask), mask, *gp)
+                res = self._track(FrameResult(frame, time_s, mask=mask), mask, unsure, *gp)
         if self._smoother is not None and res.pose is not None:
             self._report(res, self._smoother(res.pose, time_s))
         return res
@@ -619,10 +617,12 @@ class Tracker:
         res.pose, res.root = pose, pose[:3].copy()
         res.joints_3d, res.joints_2d = joints, self.camera.project(joints)
 
-    def _track(self, res: FrameResult, mask: np.ndarray, G: np.ndarray, k: float) -> FrameResult:
+    def _track(self, res: FrameResult, mask: np.ndarray, unsure: np.ndarray | None, G: np.ndarray, k: float
+               ) -> FrameResult:
         scale = math.exp(self._log_scale)
         canon = self.canonical_mask(mask, G, k / scale)
-        unsure = None if self._unsure is None else self.canonical_mask(self._above_shadows(self._unsure, G), G, k / scale)
+        if unsure is not None:
+            unsure = self.canonical_mask(self._above_shadows(unsure, G), G, k / scale)
         fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset, unsure=unsure)
         found: dict = {}
         lik = self._likelihood(fw, found)

@@ -513,8 +513,9 @@ class Tracker:
         The subject's own floor shadow lies there; above, the floor behind the subject is too
         far for it, and an unsure pixel is more likely a dark part of the person.
         """
-        v = self.cam.project(G + SHADOW_REACH_M * self._view)[1]
-        if not np.isfinite(v) or self.cam.world_to_camera(G + SHADOW_REACH_M * self._view)[2] <= 0:
+        reach = G + SHADOW_REACH_M * self._view
+        v = self.cam.project(reach)[1]
+        if not np.isfinite(v) or self.cam.world_to_camera(reach)[2] <= 0:
             return unsure
         out = unsure.copy()
         out[max(int(math.floor(v)), 0):] = False

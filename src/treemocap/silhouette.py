@@ -775,7 +775,7 @@ class LevelWeights:
 
 def level_weights(
     mask: np.ndarray, *, config: DistanceConfig = DistanceConfig(), max_offset: int = DEFAULT_MAX_OFFSET,
-    unsure: np.ndarray | None = None,
+    unsure: np.ndarray | None = None, outside: np.ndarray | None = None,
 ) -> LevelWeights:
     """Weight map and prefix table of one observed silhouette, any shape.
 
@@ -789,6 +789,9 @@ def level_weights(
         Background pixels the background model could not tell from the person (darkened as
         by a shadow, see :class:`treemocap.background.BackgroundModel`); their weight is
         multiplied by ``config.unsure_weight``.
+    outside : (H, W) bool ndarray, optional
+        Background pixels the camera did not see (beyond the input image's edges); their
+        weight is 0, so a model is not charged for a body part out of the picture.
 
     Returns
     -------
@@ -798,11 +801,12 @@ def level_weights(
     if int(max_offset) != max_offset or max_offset < 0:
         raise ValueError(f"max_offset must be an integer >= 0, got {max_offset!r}")
     weight = weight_map(mask, kind=config.kind, alpha=config.alpha)
-    if unsure is not None:
-        unsure = _check_mask(unsure, "unsure")
-        if unsure.shape != mask.shape:
-            raise ValueError(f"unsure must have the mask's shape {mask.shape}, got {unsure.shape}")
-        weight = np.where(unsure & ~mask, np.float32(config.unsure_weight), np.float32(1.0)) * weight
+    for name, where, factor in (("unsure", unsure, config.unsure_weight), ("outside", outside, 0.0)):
+        if where is not None:
+            where = _check_mask(where, name)
+            if where.shape != mask.shape:
+                raise ValueError(f"{name} must have the mask's shape {mask.shape}, got {where.shape}")
+            weight = np.where(where & ~mask, np.float32(factor), np.float32(1.0)) * weight
     prefix, const = _prefix_table(weight, mask, int(max_offset))
     return LevelWeights(mask, weight, prefix, float(const), int(max_offset))
 
@@ -820,7 +824,7 @@ class FrameWeights:
 
 def frame_weights(
     mask: np.ndarray, *, config: DistanceConfig = DistanceConfig(), max_offset: int = DEFAULT_MAX_OFFSET,
-    unsure: np.ndarray | None = None,
+    unsure: np.ndarray | None = None, outside: np.ndarray | None = None,
 ) -> FrameWeights:
     """Build the distance tables of an observed silhouette for all pyramid levels.
 
@@ -831,8 +835,8 @@ def frame_weights(
     config : DistanceConfig
     max_offset : int
         Largest offset in pixels of each level.
-    unsure : (H, W) bool ndarray, optional
-        As for :func:`level_weights`, at the finest level (its pyramid is taken).
+    unsure, outside : (H, W) bool ndarray, optional
+        As for :func:`level_weights`, at the finest level (their pyramids are taken).
 
     Returns
     -------
@@ -841,7 +845,9 @@ def frame_weights(
     """
     masks = pyramid(mask)
     unsures = pyramid(unsure) if unsure is not None else (None,) * len(masks)
-    levels = tuple(level_weights(m, config=config, max_offset=max_offset, unsure=u) for m, u in zip(masks, unsures))
+    outsides = pyramid(outside) if outside is not None else (None,) * len(masks)
+    levels = tuple(level_weights(m, config=config, max_offset=max_offset, unsure=u, outside=o)
+                   for m, u, o in zip(masks, unsures, outsides))
     return FrameWeights(levels, config)
 
 

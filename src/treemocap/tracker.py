@@ -83,6 +83,8 @@ SCALE_FRAMES = 15
 #: unless no other frame came in this many.
 SCALE_WAIT_FRAMES = 90
 HEAD_DEPTH_M = 0.12
+#: Nearest camera depth of the subject's ground point, metres (the body stays in front of the camera).
+MIN_DEPTH_M = 1.0
 HAND_SPAN_M = 0.14
 HEAD_OFFSET_M = 0.12
 #: Weight of a new depth measurement against the running estimate (subjects move smoothly),
@@ -372,7 +374,9 @@ class Tracker:
         lowest point's offset from the root: that of a body standing at the tracked heading,
         moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's; and from the top
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
-        :func:`fuse_depths`; when neither end of the body is seen the last depth is kept.
+        :func:`fuse_depths`; a fresh track whose feet are out of the picture ranges on the
+        head of the subject standing upright. When neither end of the body is seen the last
+        depth is kept.
         The lateral position is
         the silhouette's median column, which does not depend on the pose estimate, so a
         wrong estimate cannot drag the alignment away.
@@ -395,12 +399,17 @@ class Tracker:
             if np.all(np.isfinite(g)):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
         u_med = median_column(mask)
-        from_top = self._top_depth(mask, rows[0]) if rows[0] > 1 else None
-        if from_feet is None and self._depth is not None:
-            # feet cut off (walking up to the camera): the silhouette's size tells
-            from_top = self._size_depth(mask, u_med) or from_top
+        top = self._top_height
+        if from_feet is None and self._depth is None and head_on_top(mask, self._z0 / self.cam.fx):
+            # a fresh track with the feet out of the picture: range on a standing person's head
+            top = math.exp(self._log_scale) * self._body.height_m
+        from_top = self._top_depth(mask, rows[0], top) if rows[0] > 1 and top is not None else None
+        if from_feet is None and from_top is None and self._depth is not None:
+            # feet out of the picture (walking up to the camera) and no top to range on
+            # (out of it too, or a raised hand): the silhouette's size tells
+            from_top = self._size_depth(mask, u_med)
         depth = fuse_depths(from_feet, from_top)
-        if depth is None or not 0.3 < depth < 50:
+        if depth is None or not MIN_DEPTH_M < depth < 50:
             depth = self._depth
         elif self._depth is not None:
             # A foot lost by the background model moves the lowest pixel up, which reads
@@ -452,14 +461,23 @@ class Tracker:
         parents = np.unique(tree.levels[2].parent[nodes])
         scale = math.exp(self._log_scale)
         grid = self._size_grid
-        scores = []
+        places = []
         for f in SIZE_FACTORS:
             G = self._ground_at(self._depth * f, u_med)
             if G is None:
                 return None
-            k = float(self.cam.world_to_camera(G)[2]) / self._z0
-            canon = self.canonical_mask(mask, G, k / scale)
-            lw = level_weights(pyramid(canon)[1], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1)
+            places.append((G, float(self.cam.world_to_camera(G)[2]) / self._z0 / scale))
+        # every depth is scored on the same pixels: those seen at all of them (a nearer
+        # depth sees less of the canonical image, which would otherwise cost less)
+        outside = [o for o in (self._outside(G, k) for G, k in places) if o is not None]
+        outside = np.logical_or.reduce(outside) if outside else None
+        scores = []
+        for G, k in places:
+            canon = self.canonical_mask(mask, G, k)
+            if outside is not None:
+                canon &= ~outside
+            lw = level_weights(pyramid(canon)[1], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1,
+                               outside=None if outside is None else pyramid(outside)[1])
             scores.append(float(distances(lw, None, tree.levels[1].runs, indices=parents, offsets=grid).min()))
         scores = np.log(np.maximum(scores, 1e-9))
         logf = np.log(SIZE_FACTORS)
@@ -472,20 +490,18 @@ class Tracker:
                 best += 0.5 * (a - c) / curve * (logf[i + 1] - logf[i])
         return self._depth * math.exp(best)
 
-    def _top_depth(self, mask: np.ndarray, top: int) -> float | None:
+    def _top_depth(self, mask: np.ndarray, top: int, height: float) -> float | None:
         """Camera depth of the subject's ground point from the silhouette's top row, or None.
 
-        The top pixel's ray reaches the height of the last pose's top point (scaled to the
-        subject) at the subject's distance; None before a pose is known or where the ray
-        meets that height too obliquely to tell distance (a top near the camera's height).
+        The top pixel's ray reaches ``height`` (metres above the ground: the last pose's top
+        point, scaled to the subject) at the subject's distance; None where the ray meets
+        that height too obliquely to tell distance (a top near the camera's height).
         """
-        if self._top_height is None:
-            return None
         ut = float(np.flatnonzero(mask[top]).mean())
         d = self.cam.pixel_ray(np.array([ut, top - 0.5]))
         c = self.cam.center
         dh = float(np.hypot(d[0], d[2]))
-        rise = self._top_height - c[1]
+        rise = height - c[1]
         if d[1] * rise <= 0 or abs(d[1]) < TOP_MIN_SLOPE * dh or abs(rise) < TOP_MIN_RISE_M:
             return None
         dist = rise * dh / d[1]
@@ -528,6 +544,12 @@ class Tracker:
         out = cv2.warpAffine(mask.astype(np.uint8) * 255, M, TRACK_RESOLUTION, flags=cv2.INTER_LINEAR,
                              borderValue=0)
         return out > 127
+
+    def _outside(self, G: np.ndarray, k: float) -> np.ndarray | None:
+        """(240, 320) bool: the canonical pixels that :meth:`canonical_mask` fills from beyond
+        the input image's edges; None when every pixel comes from inside it."""
+        seen = self.canonical_mask(np.ones(TRACK_RESOLUTION[::-1], bool), G, k)
+        return None if seen.all() else ~seen
 
     # -- filter ----------------------------------------------------------------------
     def _likelihood(self, fw, found: dict):
@@ -624,7 +646,8 @@ class Tracker:
         canon = self.canonical_mask(mask, G, k / scale)
         if unsure is not None:
             unsure = self.canonical_mask(self._above_shadows(unsure, G), G, k / scale)
-        fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset, unsure=unsure)
+        fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset, unsure=unsure,
+                           outside=self._outside(G, k / scale))
         found: dict = {}
         lik = self._likelihood(fw, found)
         cfg = self.config
@@ -787,7 +810,7 @@ class Tracker:
         """Where a model ``silhouette`` (h, w) of level 0 at ``shift`` misses (or adds) an arm's worth.
 
         Counts the observed pixels at least ``ARM_RESCUE_DIST_PX`` from the model's
-        silhouette, and the model's pixels as far from the observed one.
+        silhouette, and the model's pixels in the picture as far from the observed one.
 
         Returns
         -------
@@ -804,7 +827,8 @@ class Tracker:
         if not model.any() or not obs.any():
             return None
         missed = obs & (distance_transform(model) >= ARM_RESCUE_DIST_PX)
-        added = model & (distance_transform(obs) >= ARM_RESCUE_DIST_PX)
+        # model pixels out of the picture (weight 0) are not missing from it
+        added = model & (distance_transform(obs) >= ARM_RESCUE_DIST_PX) & (fw.levels[LIMB_LEVEL].weight > 0)
         far = missed if missed.sum() >= added.sum() else added
         if far.sum() < ARM_RESCUE_PX:
             return None

@@ -26,7 +26,8 @@ bottom nodes for the middle, middle nodes for the top.
 Canonical placement
 -------------------
 Model silhouettes are rendered with the root above the ground point ``anchor`` (the world
-origin when the camera sees it 1-10 m ahead, else the ground point 3 m ahead of the camera),
+origin when the camera sees a person standing there whole, else the nearest ground point
+ahead of the camera where it does),
 the lowest mesh vertex on the ground, heading measured from "facing the camera". The tracker warps each
 observed silhouette into this placement.
 """
@@ -56,6 +57,14 @@ TREE_VERSION = 1
 #: Render and encode this many poses at a time (memory: ~77 kB per 320x240 label image).
 RENDER_BATCH = 512
 TRACK_RESOLUTION = (320, 240)
+#: The canonical place (:func:`canonical_anchor`): ground points this far ahead of the camera
+#: in these steps, metres; the world origin counts from ``ANCHOR_NEAREST_M``.
+ANCHOR_MIN_M, ANCHOR_MAX_M, ANCHOR_STEP_M = 3.0, 10.0, 0.1
+ANCHOR_NEAREST_M = 1.0
+#: A person is seen whole from the feet to this height, with the feet this fraction of the
+#: image height above its bottom edge.
+WHOLE_HEIGHT_M = 2.0
+WHOLE_MARGIN = 0.03
 
 Progress = Callable[[str, int, int], None]
 
@@ -177,15 +186,18 @@ class PoseTree:
 def canonical_anchor(camera: Camera) -> tuple[np.ndarray, float]:
     """The canonical ground point and the heading facing the camera from it.
 
+    The world origin where a person standing there is seen whole (:func:`_seen_whole`), else
+    the nearest ground point from ``ANCHOR_MIN_M`` to ``ANCHOR_MAX_M`` ahead of the camera
+    where one is (a 16:9 webcam shows the feet of a person 3 m away only just, or not), else
+    the point ``ANCHOR_MIN_M`` ahead.
+
     Returns
     -------
     anchor : (3,) float ndarray, world metres with y = 0
     facing_yaw : float, radians
     """
     origin = np.zeros(3)
-    zc = camera.world_to_camera(origin)[2]
-    uv = camera.project(origin)
-    if 1.0 <= zc <= 10.0 and 0 <= uv[0] < camera.width and 0 <= uv[1] < camera.height:
+    if _seen_whole(camera, origin):
         anchor = origin
     else:
         fwd = camera.R[2].copy()
@@ -194,9 +206,22 @@ def canonical_anchor(camera: Camera) -> tuple[np.ndarray, float]:
             raise ValueError("camera looks straight up or down: no canonical subject position")
         fwd /= np.linalg.norm(fwd)
         c = camera.center
-        anchor = np.array([c[0], 0.0, c[2]]) + 3.0 * fwd
+        ahead = [np.array([c[0], 0.0, c[2]]) + d * fwd
+                 for d in np.arange(ANCHOR_MIN_M, ANCHOR_MAX_M + 1e-9, ANCHOR_STEP_M)]
+        anchor = next((a for a in ahead if _seen_whole(camera, a)), ahead[0])
     d = camera.center - anchor
     return anchor, float(math.atan2(d[0], d[2]))
+
+
+def _seen_whole(camera: Camera, ground: np.ndarray) -> bool:
+    """Whether a person standing on ``ground`` (3,) is in the image from the feet to
+    ``WHOLE_HEIGHT_M``, the feet at least ``WHOLE_MARGIN`` of the height above the bottom edge."""
+    z = camera.world_to_camera(ground)[2]
+    if not ANCHOR_NEAREST_M <= z <= ANCHOR_MAX_M:
+        return False
+    uv = camera.project(np.stack([ground, ground + np.array([0.0, WHOLE_HEIGHT_M, 0.0])]))
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0)
+    return bool(inside.all() and uv[0, 1] <= (1.0 - WHOLE_MARGIN) * camera.height)
 
 
 def foot_pixels(masks: np.ndarray) -> np.ndarray:
@@ -583,7 +608,8 @@ def build_tree(body, camera: Camera, *, mocap_dir: str | Path | None = None,
 
 def _camera_key(camera: Camera) -> list:
     c = camera.scaled(*TRACK_RESOLUTION)
-    return [round(v, 4) for v in (c.fx, c.fy, c.cx, c.cy, *c.R.ravel(), *c.t)]
+    anchor, _ = canonical_anchor(c)
+    return [round(v, 4) for v in (c.fx, c.fy, c.cx, c.cy, *c.R.ravel(), *c.t, *anchor)]
 
 
 def tree_key(body_id: str, camera: Camera, config: TreeConfig, db_key: str) -> str:

@@ -276,3 +276,25 @@ def test_unsure_background_pixels_weigh_less():
         sil.level_weights(obs, unsure=unsure[:, :40])
     with pytest.raises(ValueError, match="unsure_weight"):
         sil.DistanceConfig(unsure_weight=1.5)
+
+
+def test_pixels_out_of_the_picture_cost_nothing():
+    """A model's legs beyond the image's bottom edge cost nothing; observed pixels there still count."""
+    obs = np.zeros((60, 80), bool)
+    obs[10:45, 30:45] = True  # cut by the picture's edge at row 45
+    outside = np.zeros_like(obs)
+    outside[45:] = True
+    model = obs.copy()
+    model[45:58, 32:43] = True  # the legs the camera did not see
+    for kind in ("xor", "wxor", "nwxor"):
+        cfg = sil.DistanceConfig(kind=kind)
+        lw = sil.level_weights(obs, config=cfg, outside=outside)
+        assert (lw.weight[45:] == 0).all() and (lw.weight[:45] > 0).all()
+        assert sil.mask_distances(lw, None, model[None])[0] == pytest.approx(
+            sil.mask_distances(lw, None, obs[None])[0], abs=1e-9)
+        plain = sil.level_weights(obs, config=cfg)
+        assert sil.mask_distances(plain, None, model[None])[0] > sil.mask_distances(plain, None, obs[None])[0]
+    fw = sil.frame_weights(np.kron(obs, np.ones((4, 4), bool)), outside=np.kron(outside, np.ones((4, 4), bool)))
+    assert all((lv.weight[-lv.shape[0] // 4:] == 0).all() for lv in fw.levels)
+    with pytest.raises(ValueError, match="outside"):
+        sil.level_weights(obs, outside=outside[:, :40])

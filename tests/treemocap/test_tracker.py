@@ -12,9 +12,9 @@ from treemocap.tracker import (SHADOW_REACH_M, Tracker, TrackerConfig, contact_b
                                occluded_mask)
 
 
-def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2)):
-    """Silhouettes of clip 05_04 at frames between the tree's samples, moved on the ground."""
-    p, sk, _ = load_clip(shared_mocap / "bvh" / "05" / "05_04.bvh")
+def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2), clip="05_04"):
+    """Silhouettes of a clip of the small tree (05_04: a dance) at frames between its samples, moved on the ground."""
+    p, sk, _ = load_clip(shared_mocap / "bvh" / clip[:2] / f"{clip}.bvh")
     p = place_on_ground(body.skeleton, retarget(p[frames], sk, body.skeleton), per_frame=False)
     p[:, 0] += shift[0] - p[0, 0]
     p[:, 2] += shift[1] - p[0, 2]
@@ -418,3 +418,31 @@ def test_unsure_pixels_over_the_floor_near_the_feet_are_dropped(small_tree):
     assert kept[: int(far) - 1].all()
     assert not kept[int(far) + 1:].any()
     assert far < feet
+
+
+@pytest.fixture(scope="module")
+def wide_tree(small_database):
+    """The small tree seen by a 16:9 webcam, which cuts off the feet of a person 3 m away."""
+    from treemocap.tree import TreeConfig, build_tree
+
+    return build_tree(get_body("M04"), default_camera(1280, 720), database=small_database,
+                      config=TreeConfig(thresholds=(0.02, 0.012, 0.005)))
+
+
+def test_tracks_a_person_whose_feet_are_out_of_the_picture(wide_tree, shared_mocap):
+    """Standing 2.7 m from a 16:9 webcam, the person is seen down to the shins only."""
+    body = get_body("M04")
+    _, _, truth, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 20, 6), shift=(0.2, 0.3),
+                                   clip="02_04")
+    cam = default_camera(1280, 720)
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    assert masks[:, -1].any(axis=1).all()  # the legs run off the bottom edge
+    tr = Tracker(wide_tree, cam)
+    errs, depth = [], []
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+        assert r.joints_3d is not None, i  # found from the first frame, with no feet to stand on
+        errs.append(np.linalg.norm(r.joints_3d - truth[i], axis=1).mean())
+        depth.append(cam.world_to_camera(r.root)[2] - cam.world_to_camera(poses[i, :3])[2])
+    assert np.mean(errs) < 0.15, np.mean(errs)
+    assert np.abs(np.median(depth)) < 0.15, np.median(depth)

@@ -3,7 +3,9 @@ import pytest
 
 from treemocap.cache import CacheError
 from treemocap.silhouette import LEVEL_SHAPES, masks_to_runs, runs_to_masks
-from treemocap.tree import foot_pixels, load_tree, pair_xor, save_tree, tree_sheet, tree_summary
+from treemocap.camera import default_camera
+from treemocap.tree import (ANCHOR_STEP_M, WHOLE_HEIGHT_M, WHOLE_MARGIN, canonical_anchor, foot_pixels, load_tree,
+                            pair_xor, save_tree, tree_sheet, tree_summary)
 
 
 def test_pair_xor_matches_masks():
@@ -85,6 +87,24 @@ def test_save_load_and_corruption(small_tree, tmp_path):
     assert s["nodes"][0] <= s["nodes"][1] <= s["nodes"][2] <= s["poses"]
     tree_sheet(small_tree, tmp_path / "sheet.png", rows=2, children=3)
     assert (tmp_path / "sheet.png").stat().st_size > 1000
+
+
+def _whole(cam, ground):
+    uv = cam.project(np.stack([ground, ground + [0.0, WHOLE_HEIGHT_M, 0.0]]))
+    return uv[1, 1] >= 0 and uv[0, 1] <= (1 - WHOLE_MARGIN) * cam.height
+
+
+def test_canonical_anchor_shows_a_standing_person_whole():
+    cam = default_camera()  # 4:3: the origin, 3 m ahead, shows the feet
+    anchor, facing = canonical_anchor(cam)
+    assert np.allclose(anchor, 0.0) and facing == pytest.approx(0.0)
+    wide = default_camera(1280, 720)  # 16:9: the feet at 3 m are at the bottom edge
+    assert not _whole(wide, np.zeros(3))
+    anchor, facing = canonical_anchor(wide)
+    assert anchor[1] == 0.0 and anchor[0] == pytest.approx(0.0) and facing == pytest.approx(0.0)
+    assert _whole(wide, anchor)
+    assert not _whole(wide, anchor + [0.0, 0.0, ANCHOR_STEP_M])  # the nearest such place
+    assert 3.0 < wide.world_to_camera(anchor)[2] < 3.6
 
 
 def test_foot_pixels():

@@ -508,7 +508,7 @@ class Tracker:
         g = c + d * (dist / dh)
         g[1] = 0.0
         depth = float(self.cam.world_to_camera(g)[2])
-        return depth if 0.3 < depth < 50 else None
+        return depth if MIN_DEPTH_M < depth < 50 else None
 
     def _node_top_height(self, node: int, off: np.ndarray) -> float:
         """Height above the ground, metres, of the top of level-2 ``node`` seen at offset ``off``.

@@ -469,7 +469,7 @@ class Tracker:
             places.append((G, float(self.cam.world_to_camera(G)[2]) / self._z0 / scale))
         # every depth is scored on the same pixels: those seen at all of them (a nearer
         # depth sees less of the canonical image, which would otherwise cost less)
-        outside = [o for o in (self._outside(G, k) for G, k in places) if o is not None]
+        outside = [o for o in (self._outside(mask, G, k) for G, k in places) if o is not None]
         outside = np.logical_or.reduce(outside) if outside else None
         scores = []
         for G, k in places:
@@ -539,17 +539,27 @@ class Tracker:
 
     def canonical_mask(self, mask: np.ndarray, G: np.ndarray, k: float) -> np.ndarray:
         """Warp an observed (240, 320) mask into the canonical placement."""
-        g = self.cam.project(G)
-        M = np.array([[k, 0.0, self._g0[0] - k * g[0]], [0.0, k, self._g0[1] - k * g[1]]])
+        M = np.array([[k, 0.0, 0.0], [0.0, k, 0.0]])
+        M[:, 2] = self._g0 - k * self.cam.project(G)
         out = cv2.warpAffine(mask.astype(np.uint8) * 255, M, TRACK_RESOLUTION, flags=cv2.INTER_LINEAR,
                              borderValue=0)
         return out > 127
 
-    def _outside(self, G: np.ndarray, k: float) -> np.ndarray | None:
+    def _outside(self, mask: np.ndarray, G: np.ndarray, k: float) -> np.ndarray | None:
         """(240, 320) bool: the canonical pixels that :meth:`canonical_mask` fills from beyond
-        the input image's edges; None when every pixel comes from inside it."""
-        seen = self.canonical_mask(np.ones(TRACK_RESOLUTION[::-1], bool), G, k)
-        return None if seen.all() else ~seen
+        the input image's edges, where observed ``mask`` runs off them; None when it does not
+        (a model's part beyond the picture is then wrong) or every pixel comes from inside it."""
+        if not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()):
+            return None
+        shift = self._g0 - k * self.cam.project(G)
+        seen = []
+        for n, t in zip(TRACK_RESOLUTION, shift):
+            # canonical pixel x shows image point (x - t) / k; the image spans [-0.5, n - 0.5]
+            x = np.arange(n)
+            seen.append((x >= t - 0.5 * k) & (x <= t + (n - 0.5) * k))
+        if seen[0].all() and seen[1].all():
+            return None
+        return ~(seen[1][:, None] & seen[0][None, :])
 
     # -- filter ----------------------------------------------------------------------
     def _likelihood(self, fw, found: dict):
@@ -647,7 +657,7 @@ class Tracker:
         if unsure is not None:
             unsure = self.canonical_mask(self._above_shadows(unsure, G), G, k / scale)
         fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset, unsure=unsure,
-                           outside=self._outside(G, k / scale))
+                           outside=self._outside(mask, G, k / scale))
         found: dict = {}
         lik = self._likelihood(fw, found)
         cfg = self.config

@@ -106,6 +106,8 @@ _ARM = [CONTRACT_NAMES.index(n) for n in ARM_JOINTS]
 
 #: Quick mode (tests, trying it out): frames per scene, Figure 4 runs and their frames.
 QUICK_FRAMES = 40
+#: Frames of the first scene tracked once, untimed, before the timed runs.
+WARMUP_FRAMES = 5
 QUICK_FIG4_RUNS = 4
 QUICK_FIG4_FRAMES = 24
 
@@ -732,6 +734,16 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
     wall["scenes"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    if rendered:
+        # untimed: the first frames after an install compile the Numba kernels, which is
+        # no frame's own time
+        spec, scene = scenes[0], rendered[0]
+        run_track(TrackJob(input=str(scene.video), background=str(scene.background), out=work / "warmup.jsonl",
+                           camera=scene.path / "camera.json", body=spec.tracked_body, mocap=mocap_dir,
+                           tree=tree_config, max_frames=WARMUP_FRAMES))
+    wall["warmup"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
     results = []
     for spec, scene in zip(scenes, rendered):
         res, kept = _track_scene(spec, scene, work / "runs" / spec.name, mocap_dir=mocap_dir,
@@ -886,7 +898,8 @@ def _machine_line(result: BenchResult) -> str:
     mins = result.wall_s.get("total", float("nan")) / 60
     return (f"Produced by `treemocap bench{' --quick' if result.quick else ''}` on {m['date']}: "
             f"{m['platform']}, {m['cpu']}, {m['cores']} cores, Python {m['python']}; "
-            f"the bench took {mins:.1f} min (tree ready in {result.wall_s.get('tree', 0):.0f} s).")
+            f"the bench took {mins:.1f} min (tree ready in {result.wall_s.get('tree', 0):.0f} s, "
+            f"kernels compiled or loaded in an untimed warm-up of {result.wall_s.get('warmup', 0):.0f} s).")
 
 
 def headline_markdown(result: BenchResult, *, plot: str | None = None) -> str:

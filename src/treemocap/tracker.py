@@ -451,8 +451,10 @@ class Tracker:
 
         The frame is warped into the canonical placement at depths around the last one
         (``SIZE_FACTORS``) and scored at the middle level against the posterior's best
-        poses with a small offset search; a parabola through the best score and its
-        neighbours gives the depth.
+        poses with a small offset search, per pixel of the warped silhouette (a nearer
+        depth shrinks it, and with it the cost of a part the poses do not explain, such
+        as a waving hand); a parabola through the best score and its neighbours gives the
+        depth.
         """
         if self.filter.nodes.size == 0:
             return None
@@ -478,7 +480,8 @@ class Tracker:
                 canon &= ~outside
             lw = level_weights(pyramid(canon)[1], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1,
                                outside=None if outside is None else pyramid(outside)[1])
-            scores.append(float(distances(lw, None, tree.levels[1].runs, indices=parents, offsets=grid).min()))
+            d = float(distances(lw, None, tree.levels[1].runs, indices=parents, offsets=grid).min())
+            scores.append(d / max(float(lw.mask.mean()), 1e-6))
         scores = np.log(np.maximum(scores, 1e-9))
         logf = np.log(SIZE_FACTORS)
         i = int(np.argmin(scores))

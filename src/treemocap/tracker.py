@@ -400,9 +400,12 @@ class Tracker:
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
         u_med = median_column(mask)
         top = self._top_height
-        if from_feet is None and self._depth is None and head_on_top(mask, self._z0 / self.cam.fx):
-            # a fresh track with the feet out of the picture: range on a standing person's head
-            top = math.exp(self._log_scale) * self._body.height_m
+        if from_feet is None:
+            # with no feet to check it against, range on the top only where the silhouette's
+            # top looks like a head too (the pose may not have followed a hand raised over it)
+            head = head_on_top(mask, (self._z0 if self._depth is None else self._depth) / self.cam.fx)
+            top = None if not head else top if self._depth is not None else \
+                math.exp(self._log_scale) * self._body.height_m  # a fresh track: the subject standing
         from_top = self._top_depth(mask, rows[0], top) if rows[0] > 1 and top is not None else None
         if from_feet is None and from_top is None and self._depth is not None:
             # feet out of the picture (walking up to the camera) and no top to range on

@@ -446,3 +446,21 @@ def test_tracks_a_person_whose_feet_are_out_of_the_picture(wide_tree, shared_moc
         depth.append(cam.world_to_camera(r.root)[2] - cam.world_to_camera(poses[i, :3])[2])
     assert np.mean(errs) < 0.15, np.mean(errs)
     assert np.abs(np.median(depth)) < 0.15, np.median(depth)
+
+
+def test_depth_holds_with_neither_end_to_range_on(wide_tree, shared_mocap):
+    """Feet out of the picture and a raised hand on top that no pose explains: the depth
+    comes from the silhouette's size and does not run towards the camera."""
+    body = get_body("M04")
+    _, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 3 * 30, 3), shift=(0.2, 0.3), clip="02_04")
+    cam = default_camera(1280, 720)
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    for m in masks[5:]:  # a flag held up beside the head from frame 5
+        rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        m[max(rows[0] - 25, 0):rows[0] + 15, cols[-1] - 12:cols[-1] - 6] = True
+    tr = Tracker(wide_tree, cam)
+    depth = []
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+        depth.append(cam.world_to_camera(r.root)[2] - cam.world_to_camera(poses[i, :3])[2])
+    assert np.abs(depth[-10:]).max() < 0.2, depth

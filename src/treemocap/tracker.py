@@ -374,9 +374,10 @@ class Tracker:
         lowest point's offset from the root: that of a body standing at the tracked heading,
         moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's; and from the top
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
-        :func:`fuse_depths`; a fresh track whose feet are out of the picture ranges on the
-        head of the subject standing upright. When neither end of the body is seen the last
-        depth is kept.
+        :func:`fuse_depths`. Where the feet are out of the picture, the top is ranged on only
+        if it looks like a head (:func:`head_on_top`), at the height of the subject standing
+        upright on a fresh track; with no top either, :meth:`_size_depth` tells. When nothing
+        can be read the last depth is kept.
         The lateral position is
         the silhouette's median column, which does not depend on the pose estimate, so a
         wrong estimate cannot drag the alignment away.
@@ -403,9 +404,10 @@ class Tracker:
         if from_feet is None:
             # with no feet to check it against, range on the top only where the silhouette's
             # top looks like a head too (the pose may not have followed a hand raised over it)
-            head = head_on_top(mask, (self._z0 if self._depth is None else self._depth) / self.cam.fx)
-            top = None if not head else top if self._depth is not None else \
-                math.exp(self._log_scale) * self._body.height_m  # a fresh track: the subject standing
+            if not head_on_top(mask, (self._z0 if self._depth is None else self._depth) / self.cam.fx):
+                top = None
+            elif self._depth is None:  # a fresh track: the subject standing upright
+                top = math.exp(self._log_scale) * self._body.height_m
         from_top = self._top_depth(mask, rows[0], top) if rows[0] > 1 and top is not None else None
         if from_feet is None and from_top is None and self._depth is not None:
             # feet out of the picture (walking up to the camera) and no top to range on

@@ -119,7 +119,10 @@ def draw_overlay(frame: np.ndarray, result, body: BodyModel | None, camera: Came
         if body is not None and result.pose is not None:
             from .render import render_labels
 
-            labels = render_labels(body, result.pose[None], camera)[0]
+            try:
+                labels = render_labels(body, result.pose[None], camera)[0]
+            except ValueError:  # a part reaches behind the camera: the skeleton alone is drawn
+                labels = np.zeros(out.shape[:2], np.uint8)
             palette = _palette()
             m = labels > 0
             out[m] = (0.45 * out[m] + 0.55 * palette[labels[m]]).astype(np.uint8)

@@ -235,6 +235,10 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                 on_frame(res)
             n_frames += 1
             idx += 1
+        told = job.body or (job.subject and job.subject.strip().lower() != "auto")
+        if n_tracked and not told and job.tracker.adapt_scale and not tracker.size_measured:
+            log.warning("the subject's height never showed whole in the picture: distances assume the %.2f m "
+                        "body model %s; give --subject height=... if the subject's differs", body.height_m, body.id)
     finally:
         out.close()
         if bvh:

@@ -86,6 +86,9 @@ HEAD_DEPTH_M = 0.12
 #: Nearest camera depth of the subject's ground point, metres (the body stays in front of the camera).
 MIN_DEPTH_M = 1.0
 HAND_SPAN_M = 0.14
+#: Height of a hand raised over the head, as a fraction of the standing height (a fresh
+#: track with the feet out of the picture ranges on it where the top is not a head).
+RAISED_HAND_REACH = 1.2
 HEAD_OFFSET_M = 0.12
 #: Weight of a new depth measurement against the running estimate (subjects move smoothly),
 #: nearer and further than it.
@@ -375,8 +378,9 @@ class Tracker:
         moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's; and from the top
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
         :func:`fuse_depths`. Where the feet are out of the picture, the top is ranged on only
-        if it looks like a head (:func:`head_on_top`), at the height of the subject standing
-        upright on a fresh track; with no top either, :meth:`_size_depth` tells. When nothing
+        if it looks like a head (:func:`head_on_top`); on a fresh track, at the height of the
+        subject standing upright (``RAISED_HAND_REACH`` of it for a raised hand); with no top
+        either, :meth:`_size_depth` tells. When nothing
         can be read the last depth is kept.
         The lateral position is
         the silhouette's median column, which does not depend on the pose estimate, so a
@@ -404,10 +408,11 @@ class Tracker:
         if from_feet is None:
             # with no feet to check it against, range on the top only where the silhouette's
             # top looks like a head too (the pose may not have followed a hand raised over it)
-            if not head_on_top(mask, (self._z0 if self._depth is None else self._depth) / self.cam.fx):
+            head = head_on_top(mask, (self._z0 if self._depth is None else self._depth) / self.cam.fx)
+            if self._depth is None:  # a fresh track: the subject standing upright, or a hand raised over the head
+                top = math.exp(self._log_scale) * self._body.height_m * (1.0 if head else RAISED_HAND_REACH)
+            elif not head:
                 top = None
-            elif self._depth is None:  # a fresh track: the subject standing upright
-                top = math.exp(self._log_scale) * self._body.height_m
         from_top = self._top_depth(mask, rows[0], top) if rows[0] > 1 and top is not None else None
         if from_feet is None and from_top is None and self._depth is not None:
             # feet out of the picture (walking up to the camera) and no top to range on
@@ -651,6 +656,11 @@ class Tracker:
         if self._smoother is not None and res.pose is not None:
             self._report(res, self._smoother(res.pose, time_s))
         return res
+
+    @property
+    def size_measured(self) -> bool:
+        """Whether a silhouette has shown the subject's height (head and feet in the picture)."""
+        return bool(self._seen_heights)
 
     def _report(self, res: FrameResult, pose: np.ndarray) -> None:
         """Report world ``pose`` (78,) in ``res``: its joints from the body model at the subject's scale."""

@@ -201,3 +201,20 @@ def test_shadow_ratio_reaches_the_background_model(scene, tmp_path, tiny_mocap, 
                               "--shadow", "0.7"])
     assert res.exit_code == 0, res.output
     assert seen == [0.7]
+
+
+def test_feet_out_of_the_picture_warns_that_the_size_is_assumed(scene, tmp_path, tiny_mocap, caplog):
+    """Silhouettes running off the image's bottom edge never show the subject's height."""
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    for p in sorted((scene.path / "masks").iterdir()):
+        m = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        low = np.zeros_like(m)
+        low[40:] = m[:-40]  # the feet go below the edge
+        cv2.imwrite(str(masks / p.name), low)
+    out = tmp_path / "s.jsonl"
+    res = runner.invoke(app, ["track", str(masks), "--silhouettes", "--camera", str(scene.path / "camera.json"),
+                              "--out", str(out), "--mocap", str(tiny_mocap)])
+    assert res.exit_code == 0, res.output
+    assert sum(json.loads(l)["joints_3d"] is not None for l in out.read_text().splitlines()) > 0
+    assert "--subject height" in caplog.text

@@ -476,6 +476,14 @@ def observed_masks(scene) -> list[tuple[np.ndarray, np.ndarray]]:
 
 # --- the suite ----------------------------------------------------------------------------
 
+def _scene_job(spec: BenchScene, scene, out: Path, *, mocap_dir, tree_config: TreeConfig,
+               max_frames: int | None = None) -> TrackJob:
+    """The ``track`` job of a rendered suite scene, with the scene's tracked body."""
+    return TrackJob(input=str(scene.video), background=str(scene.background), out=out,
+                    camera=scene.path / "camera.json", body=spec.tracked_body, mocap=mocap_dir, tree=tree_config,
+                    max_frames=max_frames)
+
+
 def _track_scene(spec: BenchScene, scene, run_dir: Path, *, mocap_dir, tree_config: TreeConfig,
                  progress: Progress | None) -> tuple[SceneResult, list]:
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -488,9 +496,7 @@ def _track_scene(spec: BenchScene, scene, run_dir: Path, *, mocap_dir, tree_conf
         if progress:
             progress(f"track {spec.name}", len(kept), n)
 
-    job = TrackJob(input=str(scene.video), background=str(scene.background), out=poses,
-                   camera=scene.path / "camera.json", body=spec.tracked_body, mocap=mocap_dir, tree=tree_config)
-    run_track(job, on_frame=on_frame)
+    run_track(_scene_job(spec, scene, poses, mocap_dir=mocap_dir, tree_config=tree_config), on_frame=on_frame)
     metrics = ev.evaluate_scene(scene, poses)
     pred3, _ = ev.read_estimates(poses, n)
     truth3, _ = _visible_truth(scene)
@@ -737,10 +743,8 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
     if rendered:
         # untimed: the first frames after an install compile the Numba kernels, which is
         # no frame's own time
-        spec, scene = scenes[0], rendered[0]
-        run_track(TrackJob(input=str(scene.video), background=str(scene.background), out=work / "warmup.jsonl",
-                           camera=scene.path / "camera.json", body=spec.tracked_body, mocap=mocap_dir,
-                           tree=tree_config, max_frames=WARMUP_FRAMES))
+        run_track(_scene_job(scenes[0], rendered[0], work / "warmup.jsonl", mocap_dir=mocap_dir,
+                             tree_config=tree_config, max_frames=WARMUP_FRAMES))
     wall["warmup"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -608,7 +608,7 @@ def build_tree(body, camera: Camera, *, mocap_dir: str | Path | None = None,
 
 def _camera_key(camera: Camera) -> list:
     c = camera.scaled(*TRACK_RESOLUTION)
-    anchor, _ = canonical_anchor(c)
+    anchor, _ = canonical_anchor(c)  # where the trees are rendered: the rule placing it may change
     return [round(v, 4) for v in (c.fx, c.fy, c.cx, c.cy, *c.R.ravel(), *c.t, *anchor)]
 
 

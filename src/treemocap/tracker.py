@@ -479,17 +479,18 @@ class Tracker:
             if G is None:
                 return None
             places.append((G, float(self.cam.world_to_camera(G)[2]) / self._z0 / scale))
-        # every depth is scored on the same pixels: those seen at all of them (a nearer
-        # depth sees less of the canonical image, which would otherwise cost less)
-        outside = [o for o in (self._outside(mask, G, k) for G, k in places) if o is not None]
-        outside = np.logical_or.reduce(outside) if outside else None
+        # every depth is scored on the same rows: those above the picture's bottom edge at
+        # all of them (a nearer depth sees less of the canonical image, which would
+        # otherwise cost less)
+        below = [b for b in (self._below_picture(mask, G, k) for G, k in places) if b is not None]
+        below = np.logical_or.reduce(below) if below else None
         scores = []
         for G, k in places:
             canon = self.canonical_mask(mask, G, k)
-            if outside is not None:
-                canon &= ~outside
+            if below is not None:
+                canon &= ~below
             lw = level_weights(pyramid(canon)[1], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1,
-                               outside=None if outside is None else pyramid(outside)[1])
+                               outside=None if below is None else pyramid(below)[1])
             d = float(distances(lw, None, tree.levels[1].runs, indices=parents, offsets=grid).min())
             scores.append(d / max(float(lw.mask.mean()), 1e-6))
         scores = np.log(np.maximum(scores, 1e-9))
@@ -558,21 +559,21 @@ class Tracker:
                              borderValue=0)
         return out > 127
 
-    def _outside(self, mask: np.ndarray, G: np.ndarray, k: float) -> np.ndarray | None:
-        """(240, 320) bool: the canonical pixels that :meth:`canonical_mask` fills from beyond
-        the input image's edges, where observed ``mask`` runs off them; None when it does not
-        (a model's part beyond the picture is then wrong) or every pixel comes from inside it."""
-        if not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()):
+    def _below_picture(self, mask: np.ndarray, G: np.ndarray, k: float) -> np.ndarray | None:
+        """(240, 320) bool: the canonical rows that :meth:`canonical_mask` fills from below the
+        input image's bottom edge, where observed ``mask`` runs off it; else None.
+
+        Every pose has its legs there, so they may cost nothing. Beyond the other edges only
+        some poses have a part (a raised or outstretched arm): making those free would favour
+        them, and they are charged as background.
+        """
+        if not mask[-1].any():
             return None
-        shift = self._g0 - k * self.cam.project(G)
-        seen = []
-        for n, t in zip(TRACK_RESOLUTION, shift):
-            # canonical pixel x shows image point (x - t) / k; the image spans [-0.5, n - 0.5]
-            x = np.arange(n)
-            seen.append((x >= t - 0.5 * k) & (x <= t + (n - 0.5) * k))
-        if seen[0].all() and seen[1].all():
-            return None
-        return ~(seen[1][:, None] & seen[0][None, :])
+        n = TRACK_RESOLUTION[1]
+        # canonical row y shows image row (y - t) / k; the image ends at n - 0.5
+        t = self._g0[1] - k * self.cam.project(G)[1]
+        below = np.arange(n) > t + (n - 0.5) * k
+        return np.repeat(below[:, None], TRACK_RESOLUTION[0], axis=1) if below.any() else None
 
     # -- filter ----------------------------------------------------------------------
     def _likelihood(self, fw, found: dict):
@@ -675,7 +676,7 @@ class Tracker:
         if unsure is not None:
             unsure = self.canonical_mask(self._above_shadows(unsure, G), G, k / scale)
         fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset, unsure=unsure,
-                           outside=self._outside(mask, G, k / scale))
+                           outside=self._below_picture(mask, G, k / scale))
         found: dict = {}
         lik = self._likelihood(fw, found)
         cfg = self.config

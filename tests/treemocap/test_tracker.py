@@ -464,3 +464,22 @@ def test_depth_holds_with_neither_end_to_range_on(wide_tree, shared_mocap):
         r = tr.process_mask(m, i, i / 30)
         depth.append(cam.world_to_camera(r.root)[2] - cam.world_to_camera(poses[i, :3])[2])
     assert np.abs(depth[-10:]).max() < 0.2, depth
+
+
+def test_only_rows_below_the_picture_are_free(small_tree):
+    """A subject nearer than the canonical place shrinks into it: the rows below the picture's
+    bottom edge are free where the silhouette runs off it; the other edges never are."""
+    tr = Tracker(small_tree, default_camera())
+    G = np.array([0.0, 0.0, 1.0])  # 2 m from the camera: k = 2/3
+    k = float(tr.cam.world_to_camera(G)[2]) / tr._z0
+    seen = tr.canonical_mask(np.ones((240, 320), bool), G, k)
+    mask = np.zeros((240, 320), bool)
+    mask[100:, 150:170] = True  # runs off the bottom
+    below = tr._below_picture(mask, G, k)
+    unseen = np.flatnonzero(~seen.any(axis=1))
+    first = np.flatnonzero(below.any(axis=1))[0]
+    assert abs(first - unseen[unseen > 120][0]) <= 1  # where the picture's bottom edge lands
+    assert below[first:].all() and not below[:first].any()
+    assert not seen[:first, 0].any()  # the side beyond the picture: unseen, yet not free
+    mask[-1] = False
+    assert tr._below_picture(mask, G, k) is None

@@ -856,7 +856,7 @@ class Tracker:
         if not model.any() or not obs.any():
             return None
         missed = obs & (distance_transform(model) >= ARM_RESCUE_DIST_PX)
-        # model pixels out of the picture (weight 0) are not missing from it
+        # model pixels the distance does not charge (weight 0: below the picture) are not extra
         added = model & (distance_transform(obs) >= ARM_RESCUE_DIST_PX) & (fw.levels[LIMB_LEVEL].weight > 0)
         far = missed if missed.sum() >= added.sum() else added
         if far.sum() < ARM_RESCUE_PX:

@@ -50,7 +50,7 @@ from . import evaluate as ev
 from .background import BackgroundModel
 from .body import get_body
 from .camera import default_camera
-from .pipeline import TrackJob, run_track
+from .pipeline import TrackJob, run_track, shrink_to_track
 from .skeleton import CONTRACT_NAMES
 from .tracker import Tracker, TrackerConfig, arm_libraries_of
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree, load_tree
@@ -461,15 +461,11 @@ def prepare_scene(spec: BenchScene | Fig4Run, folder: str | Path, *, mocap_dir: 
 def observed_masks(scene) -> list[tuple[np.ndarray, np.ndarray]]:
     """The background-subtracted (240, 320) bool silhouettes of a scene and their unsure pixels, as ``track`` sees them."""
 
-    def small(frame: np.ndarray) -> np.ndarray:
-        if frame.shape[1::-1] == TRACK_RESOLUTION:
-            return frame
-        return cv2.resize(frame, TRACK_RESOLUTION, interpolation=cv2.INTER_AREA)
-
-    bg = BackgroundModel.from_frames(np.stack([small(to_bgr(b)) for b in read_background(str(scene.background))]))
+    bg = BackgroundModel.from_frames(np.stack([shrink_to_track(to_bgr(b))
+                                               for b in read_background(str(scene.background))]))
     src = open_source(str(scene.video))
     try:
-        return [bg.segment(small(to_bgr(f))) for f in iter_frames(src)]
+        return [bg.segment(shrink_to_track(to_bgr(f))) for f in iter_frames(src)]
     finally:
         src.release()
 

@@ -80,7 +80,27 @@ def parse_subject(spec: str) -> dict[str, float] | None:
     return out
 
 
-def _small(frame: np.ndarray) -> np.ndarray:
+def shrink_to_track(frame: np.ndarray) -> np.ndarray:
+    """A frame area-averaged to ``TRACK_RESOLUTION``, as the tracker sees it.
+
+    Parameters
+    ----------
+    frame : (H, W, 3) uint8 ndarray
+        Any size.
+
+    Returns
+    -------
+    (240, 320, 3) uint8 ndarray
+    """
+    h, w = frame.shape[:2]
+    W, H = TRACK_RESOLUTION
+    if (w, h) == (W, H):
+        return frame
+    # OpenCV's area resize is fastest by whole factors: those first (1920x1080 by 6 and 4
+    # takes 3.6 ms of the 7 ms it took in one step)
+    fx, fy = max(w // W, 1), max(h // H, 1)
+    if (fx, fy) != (1, 1) and w % fx == 0 and h % fy == 0 and (w // fx, h // fy) != (W, H):
+        frame = cv2.resize(frame, (w // fx, h // fy), interpolation=cv2.INTER_AREA)
     return cv2.resize(frame, TRACK_RESOLUTION, interpolation=cv2.INTER_AREA)
 
 
@@ -168,7 +188,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                 if b.shape[:2] != (h, w):
                     raise ValueError(f"{job.background}: background frame {i} is {b.shape[1]}x{b.shape[0]}, "
                                      f"input is {w}x{h}")
-        bg = BackgroundModel.from_frames(np.stack([_small(to_bgr(b, source=str(job.background)))
+        bg = BackgroundModel.from_frames(np.stack([shrink_to_track(to_bgr(b, source=str(job.background)))
                                                    for b in bg_frames]), config=job.background_model)
 
     def segment(frame: np.ndarray, idx: int) -> tuple[np.ndarray, np.ndarray | None]:
@@ -177,7 +197,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             raise ValueError(f"{job.input}: frame {idx} is {frame.shape[1]}x{frame.shape[0]}, expected {w}x{h}")
         if job.silhouettes:
             return _mask_of(frame), None
-        return bg.segment(_small(to_bgr(frame, source=f"{job.input} frame {idx}")))
+        return bg.segment(shrink_to_track(to_bgr(frame, source=f"{job.input} frame {idx}")))
 
     def masks_of(frame: np.ndarray, idx: int) -> np.ndarray:
         return segment(frame, idx)[0]

@@ -273,6 +273,10 @@ def track(
     smooth: Optional[float] = typer.Option(None, "--smooth", min=0.0,
                                            help="Cutoff in Hz of the output's low-pass at rest (default 0.5; "
                                                 "higher follows sooner, 0: each frame's estimate as it is)."),
+    lag: float = typer.Option(0.0, "--lag", min=0.0, max=5.0,
+                              help="Report each frame this many seconds late, smoothed with the frames after it "
+                                   "too (files, BVH for animation: steadier and nearer the truth; e.g. 0.3). "
+                                   "Default 0: live, causal smoothing."),
     shadow: Optional[float] = typer.Option(None, "--shadow", min=0.01, max=1.0,
                                            help="Darkest a shadow leaves the background, as a fraction of its "
                                                 "brightness (default 0.55; raise it, e.g. to 0.7, when dark "
@@ -289,7 +293,7 @@ def track(
         raise ValueError("--background-frames must be at least 1")
     job = TrackJob(input=input, out=out, background=background, background_frames=background_frames,
                    camera=camera, subject=subject, body=body, bvh=bvh, overlay=overlay, show=show,
-                   silhouettes=silhouettes, fps=fps, mocap=mocap, max_frames=max_frames,
+                   silhouettes=silhouettes, fps=fps, mocap=mocap, max_frames=max_frames, lag_s=lag,
                    tracker=TrackerConfig(distance=distance, dynamics=dynamics,
                                          **({} if refine is None else {"refine_limbs": refine}),
                                          **({} if smooth is None else {"smooth_hz": smooth})),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -15,7 +16,7 @@ from .background import BackgroundConfig, BackgroundModel
 from .body import BodyModel, get_body, select_body
 from .camera import Camera, default_camera
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
-from .tracker import FrameResult, Tracker, TrackerConfig, estimate_height
+from .tracker import FrameResult, LagSmoother, Tracker, TrackerConfig, estimate_height
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree
 from .video import VideoWriter, iter_frames, open_source, read_background, to_bgr
 
@@ -43,6 +44,7 @@ class TrackJob:
     fps: float | None = None
     mocap: Path | None = None
     max_frames: int | None = None
+    lag_s: float = 0.0
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     tree: TreeConfig = field(default_factory=TreeConfig)
     background_model: BackgroundConfig = field(default_factory=BackgroundConfig)
@@ -202,9 +204,14 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     def masks_of(frame: np.ndarray, idx: int) -> np.ndarray:
         return segment(frame, idx)[0]
 
+    if not job.lag_s >= 0.0:
+        raise ValueError(f"--lag must be >= 0 seconds, got {job.lag_s}")
     body = _choose_body(job, camera, pending, frames_iter, masks_of, n_skip)
     tree, tree_path = get_tree(body, camera, mocap_dir=job.mocap, config=job.tree, progress=progress)
-    tracker = Tracker(tree, camera, job.tracker)
+    lag = int(round(job.lag_s * fps))
+    # a delayed output is smoothed with the frames after it instead of the causal filter
+    tracker = Tracker(tree, camera, dataclasses.replace(job.tracker, smooth_hz=0.0) if lag else job.tracker)
+    delay = LagSmoother(lag, tracker.report)
 
     out = JsonlWriter(job.out)
     bvh = BvhCollector(job.bvh, body, fps) if job.bvh else None
@@ -212,6 +219,31 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     display = _Display() if job.show else None
     ms: dict[str, list[float]] = {"capture": [], "silhouette": [], "pose": [], "total": []}
     n_frames = n_tracked = 0
+    t_prev = time.perf_counter()
+    closed = False  # the live window
+
+    def emit(res: FrameResult, frame: np.ndarray | None) -> bool:
+        """Write one result to every output; False when the live window was closed."""
+        nonlocal n_frames, n_tracked, t_prev, closed
+        out.write(res)
+        if bvh:
+            bvh.add(res.pose, res.scale)
+        n_frames += 1
+        n_tracked += res.joints_3d is not None
+        if on_frame:
+            on_frame(res)
+        if frame is not None:
+            now = time.perf_counter()
+            fps_now = 1.0 / max(now - t_prev, 1e-6)
+            t_prev = now
+            img = draw_overlay(to_bgr(frame), res, body, camera, fps=fps_now if display else None)
+            if overlay:
+                overlay.write(img)
+            if display and not closed:
+                closed = not display.show(img)
+        return not closed
+
+    done = False
     try:
         for i in range(n_skip):
             r = FrameResult(i, i / fps)
@@ -221,7 +253,6 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             n_frames += 1
         idx = n_skip
         stream = iter(pending)
-        t_prev = time.perf_counter()
         while job.max_frames is None or idx < job.max_frames:
             t0 = time.perf_counter()
             frame = next(stream, None)
@@ -238,36 +269,28 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                       "pose": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
             for k, v in res.ms.items():
                 ms[k].append(v)
-            out.write(res)
-            if bvh:
-                bvh.add(res.pose, res.scale)
-            n_tracked += res.joints_3d is not None
-            if overlay or display:
-                now = time.perf_counter()
-                fps_now = 1.0 / max(now - t_prev, 1e-6)
-                t_prev = now
-                img = draw_overlay(to_bgr(frame), res, body, camera, fps=fps_now if display else None)
-                if overlay:
-                    overlay.write(img)
-                if display and not display.show(img):
-                    break
-            if on_frame:
-                on_frame(res)
-            n_frames += 1
+            if not all([emit(*r) for r in delay.push(res, frame if overlay or display else None)]):
+                break
             idx += 1
-        told = job.body or (job.subject and job.subject.strip().lower() != "auto")
-        if n_tracked and not told and job.tracker.adapt_scale and not tracker.size_measured:
-            log.warning("the subject's height never showed whole in the picture: distances assume the %.2f m "
-                        "body model %s; give --subject height=... if the subject's differs", body.height_m, body.id)
+        done = True
     finally:
-        out.close()
-        if bvh:
-            bvh.close()
-        if overlay:
-            overlay.release()
-        if display:
-            display.close()
-        src.release()
+        # the frames still held by the delay are written on error too
+        try:
+            for r in delay.flush():
+                emit(*r)
+        finally:
+            out.close()
+            if bvh:
+                bvh.close()
+            if overlay:
+                overlay.release()
+            if display:
+                display.close()
+            src.release()
+    told = job.body or (job.subject and job.subject.strip().lower() != "auto")
+    if done and n_tracked and not told and job.tracker.adapt_scale and not tracker.size_measured:
+        log.warning("the subject's height never showed whole in the picture: distances assume the %.2f m "
+                    "body model %s; give --subject height=... if the subject's differs", body.height_m, body.id)
     return TrackSummary(n_frames, n_tracked, body.id, timing_table(ms), tree_path)
 
 

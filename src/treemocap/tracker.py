@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import numba
@@ -655,7 +656,7 @@ class Tracker:
             if gp is not None:
                 res = self._track(FrameResult(frame, time_s, mask=mask), mask, unsure, *gp)
         if self._smoother is not None and res.pose is not None:
-            self._report(res, self._smoother(res.pose, time_s))
+            self.report(res, self._smoother(res.pose, time_s))
         return res
 
     @property
@@ -663,7 +664,7 @@ class Tracker:
         """Whether a silhouette has shown the subject's height (head and feet in the picture)."""
         return bool(self._seen_heights)
 
-    def _report(self, res: FrameResult, pose: np.ndarray) -> None:
+    def report(self, res: FrameResult, pose: np.ndarray) -> None:
         """Report world ``pose`` (78,) in ``res``: its joints from the body model at the subject's scale."""
         joints = contract_joints(forward_kinematics(self._body.skeleton.scaled(res.scale), pose[None])[0])[0]
         res.pose, res.root = pose, pose[:3].copy()
@@ -1018,6 +1019,122 @@ class PoseSmoother:
                           self.beta * SMOOTH_LEVER_M, SMOOTH_RESET_RAD)
         self._t = float(time_s)
         return np.concatenate([self._root, matrix_to_euler_zyx(self._rot).ravel()])
+
+
+class LagSmoother:
+    """Fixed-lag smoothing of tracked frames: each frame comes out ``lag`` frames late, its
+    pose the Gaussian-weighted mean of the raw poses from ``lag`` frames before it to ``lag``
+    after (standard deviation ``lag / 3`` frames).
+
+    For files, where latency costs nothing (BVH for animation): unlike the causal
+    :class:`PoseSmoother`, the frames after a frame are used too, so the output neither lags
+    the motion nor jitters. Frames without a person, and root steps of more than
+    :data:`SMOOTH_RESET_M`, split the stream: a frame is smoothed with its own stretch only.
+    Rotations are averaged as rotations (the weighted sum projected back onto the rotation
+    group), each joint over the frames whose rotation of it lies within
+    :data:`SMOOTH_RESET_RAD` of the window's most typical one (a front/back flip or one
+    frame's estimate turned round is not averaged with the rest); frames whose body is
+    turned round against the window's (the root rotation) are left out altogether, so a
+    flip lands on its own frame and a one-frame flip is smoothed away.
+
+    Parameters
+    ----------
+    lag : int
+        Frames of delay (>= 0; 0 passes frames on as they come).
+    report : callable
+        ``report(result, pose)`` sets ``result``'s pose, root and joints from a world pose
+        (78,) (:meth:`Tracker.report`).
+    """
+
+    def __init__(self, lag: int, report: Callable[[FrameResult, np.ndarray], None]) -> None:
+        if lag < 0:
+            raise ValueError(f"lag must be >= 0 frames, got {lag}")
+        self.lag = int(lag)
+        self._report = report
+        self._items: list[tuple[FrameResult, object, int]] = []  # (result, payload, stretch)
+        self._next = 0  # index in _items of the next frame out
+        self._stretch = 0
+
+    def push(self, result: FrameResult, payload: object = None) -> list[tuple[FrameResult, object]]:
+        """Add the next frame's raw ``result`` (and a ``payload`` kept with it, e.g. the frame).
+
+        Returns
+        -------
+        list of (FrameResult, payload)
+            The frames now ready, in order, their poses smoothed.
+        """
+        if result.pose is None:
+            self._stretch += 1
+        elif self._items:
+            last = self._items[-1][0]
+            if last.pose is None or np.linalg.norm(result.pose[:3] - last.pose[:3]) > SMOOTH_RESET_M:
+                self._stretch += 1
+        self._items.append((result, payload, self._stretch))
+        out = []
+        while len(self._items) - 1 - self._next >= self.lag:
+            out.append(self._emit())
+        return out
+
+    def flush(self) -> list[tuple[FrameResult, object]]:
+        """The frames still held, smoothed with what came after them."""
+        out = []
+        while self._next < len(self._items):
+            out.append(self._emit())
+        return out
+
+    def _emit(self) -> tuple[FrameResult, object]:
+        c = self._next
+        res, payload, stretch = self._items[c]
+        lo = max(0, c - self.lag)
+        if res.pose is not None and self.lag > 0:
+            window = [(i - c, r.pose) for i, (r, _, k) in enumerate(self._items[lo:c + self.lag + 1], lo)
+                      if k == stretch]
+            offsets = np.array([o for o, _ in window], np.float64)
+            weights = np.exp(-0.5 * (offsets / (self.lag / 3.0)) ** 2)
+            self._report(res, smooth_poses(np.stack([p for _, p in window]), weights))
+        self._next += 1
+        # keep the frames the next ones' windows reach back to
+        drop = max(0, self._next - self.lag)
+        if drop:
+            del self._items[:drop]
+            self._next -= drop
+        return res, payload
+
+
+def smooth_poses(poses: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted mean of world poses, rotations averaged as rotations (see :class:`LagSmoother`).
+
+    Parameters
+    ----------
+    poses : (N, 78) float ndarray
+        Metres and radians.
+    weights : (N,) float ndarray
+        Non-negative, not all zero.
+
+    Returns
+    -------
+    (78,) float64 ndarray
+    """
+    poses = np.asarray(poses, np.float64)
+    w = np.asarray(weights, np.float64)
+    if poses.ndim != 2 or poses.shape[1] != POSE_DIM or w.shape != poses.shape[:1] or not (w >= 0).all() \
+            or not w.sum() > 0:
+        raise ValueError(f"need (N, {POSE_DIM}) poses and (N,) non-negative weights, got {poses.shape}, {w.shape}")
+    rot = euler_zyx_to_matrix(poses[:, 3:].reshape(len(poses), -1, 3))  # (N, J, 3, 3)
+    # similarity of each pair of frames per joint: trace(Ri^T Rk) > 1 within 90 degrees
+    sim = np.einsum("ijab,kjab->jik", rot, rot)
+    limit = 1.0 + 2.0 * math.cos(SMOOTH_RESET_RAD)
+    typical = np.argmax((sim * w[None, None, :]).sum(axis=2), axis=1)  # (J,) the medoid frame
+    near = sim[np.arange(sim.shape[0]), typical] > limit  # (J, N)
+    w_frames = w * near[0]  # frames turned round against the window leave altogether
+    wj = w_frames[None, :] * near  # (J, N)
+    wj[wj.sum(axis=1) == 0, typical[wj.sum(axis=1) == 0]] = 1.0
+    m = np.einsum("jn,njab->jab", wj, rot)
+    u, _, vt = np.linalg.svd(m)
+    d = np.sign(np.linalg.det(u @ vt))
+    u[:, :, 2] *= d[:, None]
+    root = (w_frames[:, None] * poses[:, :3]).sum(axis=0) / w_frames.sum()
+    return np.concatenate([root, matrix_to_euler_zyx(u @ vt).ravel()])
 
 
 @numba.njit(cache=True)

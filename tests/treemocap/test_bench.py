@@ -212,4 +212,7 @@ def test_quick_bench_writes_the_report(tiny_mocap, tmp_path):
     text = readme.read_text()
     assert "old" not in text and "| quick_arm_swing |" in text and text.endswith(f"{README_END}\n\nafter\n")
     assert (tmp_path / "docs" / "bench_error.png").is_file()
-    assert "track quick_turn" in stages
+    assert "track quick_turn" in stages and "track quick_turn --lag" in stages
+    # the offline pass: every scene again with the delay, its line beside the live one
+    assert data["offline"]["lag_s"] == bench.LAG_S and data["offline"]["frames"] == data["overall"]["frames"]
+    assert f"`track --lag {bench.LAG_S:g}`" in text

@@ -118,6 +118,44 @@ def test_track_without_refinement(scene, tmp_path, tiny_mocap):
     assert all(r["joints_3d"] for r in lines[1:])
 
 
+def test_track_with_lag_reports_every_frame_smoothed(scene, tracked, tmp_path, tiny_mocap):
+    from treemocap.evaluate import evaluate_scene
+
+    out = tmp_path / "lag.jsonl"
+    res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
+                              "--camera", str(scene.path / "camera.json"), "--body", "M04", "--out", str(out),
+                              "--mocap", str(tiny_mocap), "--lag", "0.3", "--bvh", str(tmp_path / "lag.bvh")])
+    assert res.exit_code == 0, res.output
+    lines = [json.loads(l) for l in out.read_text().splitlines()]
+    assert [l["frame"] for l in lines] == list(range(scene.n_frames))
+    live = [json.loads(l) for l in (tracked[1] / "poses.jsonl").read_text().splitlines()]
+    assert sum(a["joints_3d"] is not None for a in lines) == sum(b["joints_3d"] is not None for b in live)
+    m = evaluate_scene(scene, out)
+    assert m.mpjpe_mm < 400 and m.error_2d_px < 25
+    assert "--lag" in _fail(["track", str(scene.video), "--background", str(scene.background),
+                             "--out", str(tmp_path / "x.jsonl"), "--lag", "-1"])
+
+
+def test_lagged_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypatch):
+    from treemocap import tracker
+
+    real = tracker.Tracker.process_mask
+
+    def boom(self, mask, frame, time_s, unsure=None):
+        if frame == 12:
+            raise ValueError("frame 12: injected failure")
+        return real(self, mask, frame, time_s, unsure)
+
+    monkeypatch.setattr(tracker.Tracker, "process_mask", boom)
+    out = tmp_path / "p.jsonl"
+    res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
+                              "--camera", str(scene.path / "camera.json"), "--body", "M04", "--out", str(out),
+                              "--mocap", str(tiny_mocap), "--lag", "0.3"])
+    assert res.exit_code == 2
+    # the 9 frames the delay held when frame 12 failed are written too
+    assert [json.loads(l)["frame"] for l in out.read_text().splitlines()] == list(range(12))
+
+
 def test_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypatch):
     from treemocap import tracker
 

@@ -296,6 +296,75 @@ def test_smoother_takes_a_lasting_flip_a_frame_late_and_drops_a_glitch():
     np.testing.assert_allclose(smoothed_heading(glitch), 0.0, atol=1e-9)
 
 
+def _lagged(poses, lag, none=()):
+    """Poses through a LagSmoother (frames in ``none`` without a person); the output in frame order."""
+    from treemocap.tracker import FrameResult, LagSmoother
+
+    def report(res, pose):
+        res.pose = pose
+
+    sm = LagSmoother(lag, report)
+    out = []
+    for i, p in enumerate(poses):
+        got = sm.push(FrameResult(i, i / 30, pose=None if i in none else np.array(p, float)), i)
+        assert len(out) + len(got) == max(0, i + 1 - lag)  # each frame comes out lag frames late
+        out += got
+    out += sm.flush()
+    assert [payload for _, payload in out] == [r.frame for r, _ in out] == list(range(len(poses)))
+    return [r.pose for r, _ in out]
+
+
+def test_lag_smoother_keeps_a_still_pose_and_removes_jitter_without_delay():
+    from treemocap.body import neutral_pose
+
+    rng = np.random.default_rng(4)
+    pose = neutral_pose(root_height_m=0.95)
+    pose[3:] += rng.uniform(-0.6, 0.6, 75)
+    np.testing.assert_allclose(np.array(_lagged(np.repeat(pose[None], 12, axis=0), 4)),
+                               np.repeat(pose[None], 12, axis=0), atol=1e-9)
+    # a steady walk with jitter: the smoothed root is on the line, not behind it
+    walk = np.repeat(pose[None], 60, axis=0)
+    walk[:, 0] = np.linspace(0.0, 1.0, 60)
+    noisy = walk.copy()
+    noisy[:, :3] += rng.normal(0.0, 0.02, (60, 3))
+    out = np.array(_lagged(noisy, 9))[10:-10]
+    err_in = np.linalg.norm(noisy[10:-10, :3] - walk[10:-10, :3], axis=1).mean()
+    err_out = np.linalg.norm(out[:, :3] - walk[10:-10, :3], axis=1)
+    assert err_out.mean() < 0.4 * err_in
+    assert abs(np.mean(out[:, 0] - walk[10:-10, 0])) < 0.003  # no lag along the walk
+    assert _lagged(noisy[:3], 0)[1] is not None and np.array_equal(_lagged(noisy[:3], 0)[1], noisy[1])
+
+
+def test_lag_smoother_puts_a_flip_on_its_frame_drops_a_glitch_and_keeps_stretches_apart():
+    from treemocap.body import neutral_pose
+    from treemocap.mocap import heading, set_heading
+
+    base = neutral_pose(root_height_m=0.95)
+    def headings(yaw, **kw):
+        out = _lagged(set_heading(np.repeat(base[None], len(yaw), axis=0), yaw), 4, **kw)
+        return np.array([np.nan if p is None else abs(np.angle(np.exp(1j * heading(p[None])[0]))) for p in out])
+    flip = np.r_[np.zeros(10), np.full(10, np.pi)]
+    np.testing.assert_allclose(headings(flip), flip, atol=1e-9)
+    glitch = np.zeros(20)
+    glitch[9] = np.pi
+    np.testing.assert_allclose(headings(glitch), 0.0, atol=1e-9)
+    # frames without a person stay empty and split the stream: nothing leaks across them
+    steps = np.r_[np.zeros(8), np.full(8, 0.6)]
+    got = headings(steps, none=(8,))
+    assert np.isnan(got[8])
+    np.testing.assert_allclose(got[:8], 0.0, atol=1e-9)
+    np.testing.assert_allclose(got[9:], 0.6, atol=1e-9)
+
+
+def test_smooth_poses_refuses_bad_input():
+    from treemocap.tracker import LagSmoother, smooth_poses
+
+    with pytest.raises(ValueError, match="weights"):
+        smooth_poses(np.zeros((3, 78)), np.zeros(3))
+    with pytest.raises(ValueError, match="lag"):
+        LagSmoother(-1, lambda r, p: None)
+
+
 def test_tracker_without_smoothing_reports_each_frame_as_estimated(small_tree, shared_mocap):
     cam, masks, _, _ = _sequence(shared_mocap, get_body("M04"))
     raw = Tracker(small_tree, cam, TrackerConfig(smooth_hz=0.0))

@@ -136,43 +136,27 @@ def test_track_with_lag_reports_every_frame_smoothed(scene, tracked, tmp_path, t
                              "--out", str(tmp_path / "x.jsonl"), "--lag", "-1"])
 
 
-def test_lagged_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypatch):
+@pytest.mark.parametrize("lag", [None, "0.3"])
+def test_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypatch, lag):
     from treemocap import tracker
 
     real = tracker.Tracker.process_mask
+    fail_at = 12
 
     def boom(self, mask, frame, time_s, unsure=None):
-        if frame == 12:
-            raise ValueError("frame 12: injected failure")
+        if frame == fail_at:
+            raise ValueError(f"frame {fail_at}: injected failure")
         return real(self, mask, frame, time_s, unsure)
 
     monkeypatch.setattr(tracker.Tracker, "process_mask", boom)
     out = tmp_path / "p.jsonl"
     res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
                               "--camera", str(scene.path / "camera.json"), "--body", "M04", "--out", str(out),
-                              "--mocap", str(tiny_mocap), "--lag", "0.3"])
+                              "--mocap", str(tiny_mocap), "--bvh", str(tmp_path / "p.bvh"),
+                              *(["--lag", lag] if lag else [])])
     assert res.exit_code == 2
-    # the 9 frames the delay held when frame 12 failed are written too
-    assert [json.loads(l)["frame"] for l in out.read_text().splitlines()] == list(range(12))
-
-
-def test_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypatch):
-    from treemocap import tracker
-
-    real = tracker.Tracker.process_mask
-
-    def boom(self, mask, frame, time_s, unsure=None):
-        if frame == 5:
-            raise ValueError("frame 5: injected failure")
-        return real(self, mask, frame, time_s, unsure)
-
-    monkeypatch.setattr(tracker.Tracker, "process_mask", boom)
-    out = tmp_path / "p.jsonl"
-    res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
-                              "--camera", str(scene.path / "camera.json"), "--body", "M04", "--out", str(out),
-                              "--mocap", str(tiny_mocap), "--bvh", str(tmp_path / "p.bvh")])
-    assert res.exit_code == 2
-    assert [json.loads(l)["frame"] for l in out.read_text().splitlines()] == [0, 1, 2, 3, 4]
+    # with --lag, the 9 frames the delay held when the failure came are written too
+    assert [json.loads(l)["frame"] for l in out.read_text().splitlines()] == list(range(fail_at))
     assert (tmp_path / "p.bvh").exists()
 
 

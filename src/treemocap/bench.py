@@ -50,7 +50,7 @@ from . import evaluate as ev
 from .background import BackgroundModel
 from .body import get_body
 from .camera import default_camera
-from .pipeline import TrackJob, run_track, shrink_to_track
+from .pipeline import FILE_LAG_S, TrackJob, default_lag, run_track, shrink_to_track
 from .skeleton import CONTRACT_NAMES
 from .tracker import Tracker, TrackerConfig, arm_libraries_of
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree, load_tree
@@ -108,8 +108,9 @@ _ARM = [CONTRACT_NAMES.index(n) for n in ARM_JOINTS]
 QUICK_FRAMES = 40
 #: Frames of the first scene tracked once, untimed, before the timed runs.
 WARMUP_FRAMES = 5
-#: The suite is tracked a second time with ``track --lag`` this many seconds (offline output).
-LAG_S = 0.3
+#: The suite is tracked as ``track`` does a video (``pipeline.default_lag``), then a second
+#: time live (``--lag 0``, as from a camera).
+LIVE_LAG_S = 0.0
 QUICK_FIG4_RUNS = 4
 QUICK_FIG4_FRAMES = 24
 
@@ -368,8 +369,8 @@ class BenchResult:
     quick : bool
     tree_info : dict
         Per tracked body: the tree's pose and node counts, build seconds and file name.
-    offline : Metrics or None
-        Like ``overall``, tracked with ``track --lag`` ``LAG_S``.
+    live : Metrics or None
+        Like ``overall``, tracked live (``track --lag 0``).
     """
 
     scenes: list
@@ -381,7 +382,7 @@ class BenchResult:
     wall_s: dict
     quick: bool = False
     tree_info: dict = field(default_factory=dict)
-    offline: ev.Metrics | None = None
+    live: ev.Metrics | None = None
 
 
 def machine_info() -> dict:
@@ -478,11 +479,12 @@ def observed_masks(scene) -> list[tuple[np.ndarray, np.ndarray]]:
 # --- the suite ----------------------------------------------------------------------------
 
 def _scene_job(spec: BenchScene, scene, out: Path, *, mocap_dir, tree_config: TreeConfig,
-               max_frames: int | None = None, lag_s: float = 0.0) -> TrackJob:
-    """The ``track`` job of a rendered suite scene, with the scene's tracked body."""
+               max_frames: int | None = None, lag_s: float | None = None) -> TrackJob:
+    """The ``track`` job of a rendered suite scene, with the scene's tracked body (``track``'s
+    own ``--lag`` for a video unless ``lag_s`` is given)."""
     return TrackJob(input=str(scene.video), background=str(scene.background), out=out,
                     camera=scene.path / "camera.json", body=spec.tracked_body, mocap=mocap_dir, tree=tree_config,
-                    max_frames=max_frames, lag_s=lag_s)
+                    max_frames=max_frames, lag_s=default_lag(str(scene.video)) if lag_s is None else lag_s)
 
 
 def _track_scene(spec: BenchScene, scene, run_dir: Path, *, mocap_dir, tree_config: TreeConfig,
@@ -758,15 +760,15 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
         log.info("%s: %s", spec.name, ev.metrics_line(res.metrics))
     wall["track"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    lagged = []
+    live = []
     for spec, scene in zip(scenes, rendered):
-        poses = work / "runs" / spec.name / "poses_lag.jsonl"
-        tick = (lambda r, s=spec.name, n=scene.n_frames: progress(f"track {s} --lag", r.frame + 1, n)) \
+        poses = work / "runs" / spec.name / "poses_live.jsonl"
+        tick = (lambda r, s=spec.name, n=scene.n_frames: progress(f"track {s} --lag 0", r.frame + 1, n)) \
             if progress else None
-        run_track(_scene_job(spec, scene, poses, mocap_dir=mocap_dir, tree_config=tree_config, lag_s=LAG_S),
+        run_track(_scene_job(spec, scene, poses, mocap_dir=mocap_dir, tree_config=tree_config, lag_s=LIVE_LAG_S),
                   on_frame=tick)
-        lagged.append(poses)
-    wall["track_lag"] = time.perf_counter() - t0
+        live.append(poses)
+    wall["track_live"] = time.perf_counter() - t0
     peak = {"bench": _peak_mb()}
 
     fig4: dict = {}
@@ -780,16 +782,16 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
 
     overall = None
     timing = []
-    offline = None
+    live_metrics = None
     if results:
         overall = _overall([r.poses for r in results], rendered)
-        offline = _overall(lagged, rendered)
+        live_metrics = _overall(live, rendered)
         from .outputs import timing_table
 
         timing = timing_table({k: [v for r in results for v in r.ms[k].tolist() if math.isfinite(v)]
                                for k in ("capture", "pose", "total")})
     result = BenchResult(results, overall, timing, fig4, peak, machine_info(), wall, quick,
-                         {b: info for b, (_, info) in trees.items()}, offline)
+                         {b: info for b, (_, info) in trees.items()}, live_metrics)
     t0 = time.perf_counter()
     wall["total"] = time.perf_counter() - t_start  # before the report: it goes into it
     write_report(result, out)
@@ -880,12 +882,12 @@ def _frames(n: float) -> str:
 
 def _targets(result: BenchResult) -> list[str]:
     out = []
-    if result.offline is not None and result.overall is not None:
-        a, b = result.overall, result.offline
-        out.append(f"offline output (`track --lag {LAG_S:g}`: each frame smoothed with the {LAG_S:g} s after it as "
-                   f"well as before) over all scenes: MPJPE {_f(b.mpjpe_mm)} mm, PA {_f(b.pa_mpjpe_mm)}, "
-                   f"2D {_f(b.error_2d_px, '.1f')} px, lost {_f(100 * b.lost)}%, accel err "
-                   f"{_f(b.accel_mm, '.1f')} mm/f² (live: {_f(a.mpjpe_mm)}, {_f(a.pa_mpjpe_mm)}, "
+    if result.live is not None and result.overall is not None:
+        a, b = result.overall, result.live
+        out.append(f"live output (`track --lag 0`, as from a camera: causal smoothing, no delay) over all scenes: "
+                   f"MPJPE {_f(b.mpjpe_mm)} mm, PA {_f(b.pa_mpjpe_mm)}, 2D {_f(b.error_2d_px, '.1f')} px, "
+                   f"lost {_f(100 * b.lost)}%, accel err {_f(b.accel_mm, '.1f')} mm/f² (the table, a video's "
+                   f"default `--lag {FILE_LAG_S:g}`: {_f(a.mpjpe_mm)}, {_f(a.pa_mpjpe_mm)}, "
                    f"{_f(a.error_2d_px, '.1f')}, {_f(100 * a.lost)}%, {_f(a.accel_mm, '.1f')})")
     for r in result.scenes:
         if r.metrics.recovery_frames is not None:
@@ -1046,7 +1048,8 @@ def _results_json(result: BenchResult) -> dict:
         "peak_memory_mb": {k: round(v, 1) for k, v in result.peak_memory_mb.items()},
         "quick": result.quick, "trees": result.tree_info,
         "overall": result.overall.as_dict() if result.overall else None,
-        "offline": {"lag_s": LAG_S, **result.offline.as_dict()} if result.offline else None,
+        "overall_lag_s": FILE_LAG_S,
+        "live": {"lag_s": LIVE_LAG_S, **result.live.as_dict()} if result.live else None,
         "timing_ms": [{"name": n, "min": lo, "max": hi, "avg": avg} for n, lo, hi, avg in result.timing],
         "scenes": [{"scene": asdict(r.scene), "metrics": r.metrics.as_dict(), "gestures": r.gestures,
                     "frame_error_mm": [None if not math.isfinite(v) else round(v * 1e3, 1)

@@ -271,12 +271,14 @@ def track(
                                          help="Nodes per level lending limbs to the chosen pose (default 12; "
                                               "0: the tree's pose only, faster)."),
     smooth: Optional[float] = typer.Option(None, "--smooth", min=0.0,
-                                           help="Cutoff in Hz of the output's low-pass at rest (default 0.5; "
-                                                "higher follows sooner, 0: each frame's estimate as it is)."),
-    lag: float = typer.Option(0.0, "--lag", min=0.0, max=5.0,
-                              help="Report each frame this many seconds late, smoothed with the frames after it "
-                                   "too (files, BVH for animation: steadier and nearer the truth; e.g. 0.3). "
-                                   "Default 0: live, causal smoothing."),
+                                           help="Cutoff in Hz of the live output's low-pass at rest (default 0.5; "
+                                                "higher follows sooner, 0: each frame's estimate as it is); "
+                                                "implies --lag 0 unless --lag is given."),
+    lag: Optional[float] = typer.Option(None, "--lag", min=0.0, max=5.0,
+                                        help="Report each frame this many seconds late, smoothed with the frames "
+                                             "after it as well (steadier and nearer the truth). Default 0.3 for a "
+                                             "video or frame folder; 0 for camera:N or with --smooth (live: causal "
+                                             "smoothing)."),
     shadow: Optional[float] = typer.Option(None, "--shadow", min=0.01, max=1.0,
                                            help="Darkest a shadow leaves the background, as a fraction of its "
                                                 "brightness (default 0.55; raise it, e.g. to 0.7, when dark "
@@ -286,9 +288,11 @@ def track(
     from rich.table import Table
 
     from .background import BackgroundConfig
-    from .pipeline import TrackJob, run_track
+    from .pipeline import TrackJob, default_lag, run_track
     from .tracker import TrackerConfig
 
+    if lag is None:
+        lag = 0.0 if smooth is not None else default_lag(input)
     if background_frames is not None and background_frames < 1:
         raise ValueError("--background-frames must be at least 1")
     job = TrackJob(input=input, out=out, background=background, background_frames=background_frames,
@@ -323,7 +327,7 @@ def demo(
 ) -> None:
     """The whole pipeline on built-in data: synthesize a scene, track it, score it."""
     from .evaluate import evaluate_scene, metrics_line
-    from .pipeline import TrackJob, run_track
+    from .pipeline import TrackJob, default_lag, run_track
     from .synth import SynthConfig, synthesize
 
     out.mkdir(parents=True, exist_ok=True)
@@ -338,7 +342,7 @@ def demo(
     err.print("[bold]2/3[/] tracking with body model M04 (the tree is built on first use)")
     job = TrackJob(input=str(scene.video), background=str(scene.background), out=out / "poses.jsonl",
                    camera=scene_dir / "camera.json", body="M04", bvh=out / "poses.bvh",
-                   overlay=out / "overlay.mp4", mocap=mocap)
+                   overlay=out / "overlay.mp4", mocap=mocap, lag_s=default_lag(str(scene.video)))
     with _Bars() as bars:
         summary = run_track(job, progress=bars)
     m = evaluate_scene(scene, out / "poses.jsonl")

@@ -18,12 +18,15 @@ from .camera import Camera, default_camera
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
 from .tracker import FrameResult, LagSmoother, Tracker, TrackerConfig, estimate_height
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree
-from .video import VideoWriter, iter_frames, open_source, read_background, to_bgr
+from .video import VideoWriter, is_camera, iter_frames, open_source, read_background, to_bgr
 
 log = logging.getLogger(__name__)
 
 #: Frames used by ``--subject auto`` to measure the subject.
 AUTO_SUBJECT_FRAMES = 45
+#: ``track``'s ``--lag`` for a video file or a frame folder, seconds: their output goes to
+#: files, where latency costs nothing. A live camera's output is causal (no lag).
+FILE_LAG_S = 0.3
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,11 @@ class TrackSummary:
     body_id: str
     timing: list
     tree_path: Path
+
+
+def default_lag(input: str) -> float:
+    """``track``'s ``--lag`` for ``input``: ``FILE_LAG_S``, or 0 for a live camera (``camera:N``)."""
+    return 0.0 if is_camera(input) else FILE_LAG_S
 
 
 def parse_subject(spec: str) -> dict[str, float] | None:

@@ -110,6 +110,11 @@ class ArraySource:
         pass
 
 
+def is_camera(spec: str | Path) -> bool:
+    """Whether an input names a live camera (``camera:N``)."""
+    return re.fullmatch(r"camera:\d+", str(spec)) is not None
+
+
 def open_source(spec: str | Path, *, fps: float | None = None, masks: bool = False) -> FrameSource:
     """Open ``camera:N``, a folder of numbered frames or a video file.
 

@@ -8,6 +8,7 @@ from treemocap import bench
 from treemocap.bench import (FIG4_LOST_M, FIG4_SUCCESS_M, README_END, README_START, BenchScene,
                              arm_errors, classify_arm_run, figure4_runs, prepare_scene, update_readme)
 from treemocap.mocap import HELD_OUT_CLIPS
+from treemocap.pipeline import FILE_LAG_S
 from treemocap.skeleton import CONTRACT_NAMES
 from treemocap.tree import TreeConfig
 
@@ -212,7 +213,8 @@ def test_quick_bench_writes_the_report(tiny_mocap, tmp_path):
     text = readme.read_text()
     assert "old" not in text and "| quick_arm_swing |" in text and text.endswith(f"{README_END}\n\nafter\n")
     assert (tmp_path / "docs" / "bench_error.png").is_file()
-    assert "track quick_turn" in stages and "track quick_turn --lag" in stages
-    # the offline pass: every scene again with the delay, its line beside the live one
-    assert data["offline"]["lag_s"] == bench.LAG_S and data["offline"]["frames"] == data["overall"]["frames"]
-    assert f"`track --lag {bench.LAG_S:g}`" in text
+    assert "track quick_turn" in stages and "track quick_turn --lag 0" in stages
+    # the live pass: every scene again without the delay, its line beside the table's
+    assert data["overall_lag_s"] == FILE_LAG_S and data["live"]["lag_s"] == 0.0
+    assert data["live"]["frames"] == data["overall"]["frames"]
+    assert "`track --lag 0`" in text

@@ -118,25 +118,42 @@ def test_track_without_refinement(scene, tmp_path, tiny_mocap):
     assert all(r["joints_3d"] for r in lines[1:])
 
 
-def test_track_with_lag_reports_every_frame_smoothed(scene, tracked, tmp_path, tiny_mocap):
+def test_track_live_reports_every_frame_as_the_delayed_default_does(scene, tracked, tmp_path, tiny_mocap):
     from treemocap.evaluate import evaluate_scene
 
-    out = tmp_path / "lag.jsonl"
+    out = tmp_path / "live.jsonl"
     res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
                               "--camera", str(scene.path / "camera.json"), "--body", "M04", "--out", str(out),
-                              "--mocap", str(tiny_mocap), "--lag", "0.3", "--bvh", str(tmp_path / "lag.bvh")])
+                              "--mocap", str(tiny_mocap), "--lag", "0"])
     assert res.exit_code == 0, res.output
-    lines = [json.loads(l) for l in out.read_text().splitlines()]
-    assert [l["frame"] for l in lines] == list(range(scene.n_frames))
-    live = [json.loads(l) for l in (tracked[1] / "poses.jsonl").read_text().splitlines()]
-    assert sum(a["joints_3d"] is not None for a in lines) == sum(b["joints_3d"] is not None for b in live)
+    live = [json.loads(l) for l in out.read_text().splitlines()]
+    assert [l["frame"] for l in live] == list(range(scene.n_frames))
+    lagged = [json.loads(l) for l in (tracked[1] / "poses.jsonl").read_text().splitlines()]
+    assert [a["joints_3d"] is None for a in live] == [b["joints_3d"] is None for b in lagged]
+    assert any(a["joints_3d"] != b["joints_3d"] for a, b in zip(live, lagged))
     m = evaluate_scene(scene, out)
     assert m.mpjpe_mm < 400 and m.error_2d_px < 25
     assert "--lag" in _fail(["track", str(scene.video), "--background", str(scene.background),
                              "--out", str(tmp_path / "x.jsonl"), "--lag", "-1"])
 
 
-@pytest.mark.parametrize("lag", [None, "0.3"])
+def test_track_lag_defaults(monkeypatch, tmp_path):
+    from treemocap import pipeline
+
+    jobs = []
+
+    def record(job, **kw):
+        jobs.append(job)
+        raise ValueError("recorded")
+
+    monkeypatch.setattr(pipeline, "run_track", record)
+    for extra in ([], ["--smooth", "1"], ["--smooth", "1", "--lag", "0.5"]):
+        runner.invoke(app, ["track", "video.mp4", "--background", "bg.png", "--out", str(tmp_path / "p.jsonl"), *extra])
+    runner.invoke(app, ["track", "camera:0", "--background-frames", "5", "--out", str(tmp_path / "p.jsonl")])
+    assert [j.lag_s for j in jobs] == [pipeline.FILE_LAG_S, 0.0, 0.5, 0.0]
+
+
+@pytest.mark.parametrize("lag", ["0", None])
 def test_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypatch, lag):
     from treemocap import tracker
 
@@ -155,7 +172,7 @@ def test_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypa
                               "--mocap", str(tiny_mocap), "--bvh", str(tmp_path / "p.bvh"),
                               *(["--lag", lag] if lag else [])])
     assert res.exit_code == 2
-    # with --lag, the 9 frames the delay held when the failure came are written too
+    # by default (--lag 0.3) the 9 frames the delay held when the failure came are written too
     assert [json.loads(l)["frame"] for l in out.read_text().splitlines()] == list(range(fail_at))
     assert (tmp_path / "p.bvh").exists()
 

@@ -272,12 +272,14 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             mask, unsure = segment(frame, idx)
             t2 = time.perf_counter()
             res = tracker.process_mask(mask, idx, idx / fps, unsure)
+            # the delay's smoothing (of an earlier frame) is pose work of this frame's turn
+            ready = delay.push(res, frame if overlay or display else None)
             t3 = time.perf_counter()
             res.ms = {"capture": (t1 - t0) * 1e3, "silhouette": (t2 - t1) * 1e3,
                       "pose": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
             for k, v in res.ms.items():
                 ms[k].append(v)
-            if not all([emit(*r) for r in delay.push(res, frame if overlay or display else None)]):
+            if not all([emit(*r) for r in ready]):
                 break
             idx += 1
         done = True

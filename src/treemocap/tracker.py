@@ -1121,18 +1121,20 @@ def smooth_poses(poses: np.ndarray, weights: np.ndarray) -> np.ndarray:
             or not w.sum() > 0:
         raise ValueError(f"need (N, {POSE_DIM}) poses and (N,) non-negative weights, got {poses.shape}, {w.shape}")
     rot = euler_zyx_to_matrix(poses[:, 3:].reshape(len(poses), -1, 3))  # (N, J, 3, 3)
-    # similarity of each pair of frames per joint: trace(Ri^T Rk) > 1 within 90 degrees
-    sim = np.einsum("ijab,kjab->jik", rot, rot)
+    # similarity of each pair of frames per joint: trace(Ri^T Rk), over 1 within 90 degrees
+    sim = np.einsum("ijab,kjab->jik", rot, rot)  # (J, N, N)
     limit = 1.0 + 2.0 * math.cos(SMOOTH_RESET_RAD)
-    typical = np.argmax((sim * w[None, None, :]).sum(axis=2), axis=1)  # (J,) the medoid frame
-    near = sim[np.arange(sim.shape[0]), typical] > limit  # (J, N)
-    w_frames = w * near[0]  # frames turned round against the window leave altogether
-    wj = w_frames[None, :] * near  # (J, N)
-    wj[wj.sum(axis=1) == 0, typical[wj.sum(axis=1) == 0]] = 1.0
-    m = np.einsum("jn,njab->jab", wj, rot)
-    u, _, vt = np.linalg.svd(m)
-    d = np.sign(np.linalg.det(u @ vt))
-    u[:, :, 2] *= d[:, None]
+
+    def near_typical(j: np.ndarray | int, wt: np.ndarray) -> np.ndarray:
+        """(..., N): frames within the limit of the most typical weighted frame of joints ``j``."""
+        score = np.where(wt > 0, (sim[j] * wt).sum(axis=-1), -np.inf)
+        typical = np.argmax(score, axis=-1)
+        return np.take_along_axis(sim[j], typical[..., None, None], axis=-2)[..., 0, :] > limit
+
+    w_frames = w * near_typical(0, w)  # frames turned round against the window leave altogether
+    wj = w_frames * near_typical(np.arange(sim.shape[0]), w_frames)  # (J, N)
+    u, _, vt = np.linalg.svd(np.einsum("jn,njab->jab", wj, rot))
+    u[:, :, 2] *= np.sign(np.linalg.det(u @ vt))[:, None]
     root = (w_frames[:, None] * poses[:, :3]).sum(axis=0) / w_frames.sum()
     return np.concatenate([root, matrix_to_euler_zyx(u @ vt).ravel()])
 

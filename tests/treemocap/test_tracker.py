@@ -356,6 +356,28 @@ def test_lag_smoother_puts_a_flip_on_its_frame_drops_a_glitch_and_keeps_stretche
     np.testing.assert_allclose(got[9:], 0.6, atol=1e-9)
 
 
+@given(seed=st.integers(0, 2**31), n=st.integers(1, 12))
+@settings(max_examples=40, deadline=None)
+def test_smooth_poses_keeps_equal_poses_and_ignores_order(seed, n):
+    from treemocap.skeleton import euler_zyx_to_matrix
+    from treemocap.tracker import smooth_poses
+
+    rng = np.random.default_rng(seed)
+    pose = np.r_[rng.normal(0, 1, 3), rng.uniform(-np.pi, np.pi, 75)]
+    w = rng.uniform(0.1, 1.0, n)
+    rot = lambda q: euler_zyx_to_matrix(q[3:].reshape(-1, 3))
+    same = smooth_poses(np.repeat(pose[None], n, axis=0), w)
+    np.testing.assert_allclose(same[:3], pose[:3], atol=1e-9)
+    np.testing.assert_allclose(rot(same), rot(pose), atol=1e-7)  # equivalent Euler angles may differ
+    poses = pose + np.r_[rng.normal(0, 0.05, (n, 3)).T, rng.normal(0, 0.2, (n, 75)).T].T
+    order = rng.permutation(n)
+    a, b = smooth_poses(poses, w), smooth_poses(poses[order], w[order])
+    np.testing.assert_allclose(a[:3], b[:3], atol=1e-9)
+    np.testing.assert_allclose(rot(a), rot(b), atol=1e-7)
+    r = rot(a)
+    np.testing.assert_allclose(r @ r.transpose(0, 2, 1), np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
+
+
 def test_smooth_poses_refuses_bad_input():
     from treemocap.tracker import LagSmoother, smooth_poses
 

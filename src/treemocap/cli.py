@@ -293,6 +293,8 @@ def track(
 
     if lag is None:
         lag = 0.0 if smooth is not None else default_lag(input)
+    elif lag > 0 and smooth is not None:
+        raise ValueError("give --lag or --smooth, not both: --smooth sets the live output's filter (--lag 0)")
     if background_frames is not None and background_frames < 1:
         raise ValueError("--background-frames must be at least 1")
     job = TrackJob(input=input, out=out, background=background, background_frames=background_frames,

@@ -110,9 +110,13 @@ class ArraySource:
         pass
 
 
+#: A live camera input: ``camera:N``.
+_CAMERA = re.compile(r"camera:(\d+)")
+
+
 def is_camera(spec: str | Path) -> bool:
     """Whether an input names a live camera (``camera:N``)."""
-    return re.fullmatch(r"camera:\d+", str(spec)) is not None
+    return _CAMERA.fullmatch(str(spec)) is not None
 
 
 def open_source(spec: str | Path, *, fps: float | None = None, masks: bool = False) -> FrameSource:
@@ -124,7 +128,7 @@ def open_source(spec: str | Path, *, fps: float | None = None, masks: bool = Fal
         Naming the input when it is missing or unreadable.
     """
     s = str(spec)
-    m = re.fullmatch(r"camera:(\d+)", s)
+    m = _CAMERA.fullmatch(s)
     if m:
         return VideoSource(int(m.group(1)), name=s, fps=fps)
     p = Path(s)

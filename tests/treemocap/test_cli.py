@@ -147,10 +147,12 @@ def test_track_lag_defaults(monkeypatch, tmp_path):
         raise ValueError("recorded")
 
     monkeypatch.setattr(pipeline, "run_track", record)
-    for extra in ([], ["--smooth", "1"], ["--smooth", "1", "--lag", "0.5"]):
+    for extra in ([], ["--smooth", "1"]):
         runner.invoke(app, ["track", "video.mp4", "--background", "bg.png", "--out", str(tmp_path / "p.jsonl"), *extra])
     runner.invoke(app, ["track", "camera:0", "--background-frames", "5", "--out", str(tmp_path / "p.jsonl")])
-    assert [j.lag_s for j in jobs] == [pipeline.FILE_LAG_S, 0.0, 0.5, 0.0]
+    assert [j.lag_s for j in jobs] == [pipeline.FILE_LAG_S, 0.0, 0.0]
+    assert "not both" in _fail(["track", "video.mp4", "--background", "bg.png", "--out", str(tmp_path / "p.jsonl"),
+                                "--smooth", "1", "--lag", "0.5"])
 
 
 @pytest.mark.parametrize("lag", ["0", None])

@@ -273,7 +273,7 @@ def track(
     smooth: Optional[float] = typer.Option(None, "--smooth", min=0.0,
                                            help="Cutoff in Hz of the live output's low-pass at rest (default 0.5; "
                                                 "higher follows sooner, 0: each frame's estimate as it is); "
-                                                "implies --lag 0 unless --lag is given."),
+                                                "implies --lag 0 (refused with a --lag over 0)."),
     lag: Optional[float] = typer.Option(None, "--lag", min=0.0, max=5.0,
                                         help="Report each frame this many seconds late, smoothed with the frames "
                                              "after it as well (steadier and nearer the truth). Default 0.3 for a "

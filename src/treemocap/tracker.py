@@ -101,6 +101,10 @@ MAX_SPEED_M_S = 2.5
 #: top point lie this far above or below the camera to tell distance.
 TOP_MIN_SLOPE = 0.03
 TOP_MIN_RISE_M = 0.15
+#: With the feet out of the picture, the top is ranged on only where it lies this far above
+#: or below the camera: nearer its height, a 5 cm error in the top's height (the subject's
+#: size unmeasured, a pose off) moves the depth by over 10%, and the size tells better.
+TOP_RANGE_RISE_M = 0.5
 #: Only a pose whose wrists are this far below the head centre has the head on top.
 HANDS_BELOW_HEAD_M = 0.1
 #: Depth readings from the feet and from the top agree within this many metres; where they
@@ -147,6 +151,10 @@ _SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right
 SIZE_FACTORS = np.array([0.86, 0.93, 1.0, 1.07, 1.15])
 SIZE_NODES = 16
 SIZE_OFFSET_RADIUS = 2
+#: Depth from size on a fresh track: camera depths tried, metres (a person stands 1 to 8 m
+#: from a webcam), against the top-level poses turned at most FRESH_YAW from the camera.
+FRESH_DEPTHS_M = np.geomspace(MIN_DEPTH_M, 8.0, 12)
+FRESH_YAW = math.radians(45.0)
 #: Front/back choice: a body and its twin closer than FACING_SPLIT (seen nearly side on)
 #: are not told apart; otherwise the twin must face the predicted front by FACING_MARGIN
 #: more closely to be reported. The predicted front follows each reported one by
@@ -352,6 +360,9 @@ class Tracker:
         self._body = get_body(tree.body_id)
         self._grids = [_grid(r) for r in config.offset_radius]  # offsets searched per level
         self._size_grid = _grid(SIZE_OFFSET_RADIUS)
+        top_yaw = _forward_yaw(tree.joints[tree.levels[0].rep]) - tree.facing_yaw
+        self._fresh_nodes = np.flatnonzero((np.cos(top_yaw) > math.cos(FRESH_YAW))
+                                           & self._head_on_top[tree.levels[0].rep])
         self._smoother = PoseSmoother(config.smooth_hz, config.smooth_beta) if config.smooth_hz > 0 else None
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
@@ -379,13 +390,13 @@ class Tracker:
         moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's; and from the top
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
         :func:`fuse_depths`. Where the feet are out of the picture, the top is ranged on only
-        if it looks like a head (:func:`head_on_top`); on a fresh track, at the height of the
-        subject standing upright (``RAISED_HAND_REACH`` of it for a raised hand); with no top
-        either, :meth:`_size_depth` tells. When nothing
-        can be read the last depth is kept.
-        The lateral position is
-        the silhouette's median column, which does not depend on the pose estimate, so a
-        wrong estimate cannot drag the alignment away.
+        if it looks like a head (:func:`head_on_top`) and lies ``TOP_RANGE_RISE_M`` or more
+        above or below the camera; on a fresh track, at the height of the subject standing
+        upright (``RAISED_HAND_REACH`` of it for a raised hand). With no top to range on,
+        :meth:`_size_depth` tells, over the whole range of depths on a fresh track. When
+        nothing can be read the last depth is kept. The lateral position is the
+        silhouette's median column, which does not depend on the pose estimate, so a wrong
+        estimate cannot drag the alignment away.
         """
         offset = self._contact_offset
         # how far the lowest point lies before or behind the root is what silhouettes tell
@@ -414,11 +425,14 @@ class Tracker:
                 top = math.exp(self._log_scale) * self._body.height_m * (1.0 if head else RAISED_HAND_REACH)
             elif not head:
                 top = None
+            if top is not None and abs(top - self.cam.center[1]) < TOP_RANGE_RISE_M:
+                top = None  # a camera near head height: the top's height error swamps its depth
         from_top = self._top_depth(mask, rows[0], top) if rows[0] > 1 and top is not None else None
-        if from_feet is None and from_top is None and self._depth is not None:
-            # feet out of the picture (walking up to the camera) and no top to range on
-            # (out of it too, or a raised hand): the silhouette's size tells
-            from_top = self._size_depth(mask, u_med)
+        if from_feet is None and from_top is None:
+            # feet out of the picture (walking up to the camera, a close webcam) and no top
+            # to range on (out of it too, a raised hand, or level with the camera): the
+            # silhouette's size tells
+            from_top = self._size_depth(mask, u_med, self._depth)
         depth = fuse_depths(from_feet, from_top)
         if depth is None or not MIN_DEPTH_M < depth < 50:
             depth = self._depth
@@ -457,26 +471,31 @@ class Tracker:
         G[1] = 0.0
         return G
 
-    def _size_depth(self, mask: np.ndarray, u_med: float) -> float | None:
-        """Camera depth at which the silhouette's size fits the current poses best, or None.
+    def _size_depth(self, mask: np.ndarray, u_med: float, depth: float | None = None) -> float | None:
+        """Camera depth at which the silhouette's size fits the poses best, or None.
 
-        The frame is warped into the canonical placement at depths around the last one
-        (``SIZE_FACTORS``) and scored at the middle level against the posterior's best
-        poses with a small offset search, per pixel of the warped silhouette (a nearer
-        depth shrinks it, and with it the cost of a part the poses do not explain, such
-        as a waving hand); a parabola through the best score and its neighbours gives the
-        depth.
+        The frame is warped into the canonical placement at depths around ``depth`` (the
+        last one: ``SIZE_FACTORS`` of it, scored at the middle level against the posterior's
+        best poses) or, on a fresh track, over the whole range a person stands at
+        (``FRESH_DEPTHS_M``, scored at the top level against every top-level pose facing
+        the camera), with a small offset search and per pixel of the warped silhouette (a
+        nearer depth shrinks it, and with it the cost of a part the poses do not explain,
+        such as a waving hand); a parabola through the best score and its neighbours gives
+        the depth.
         """
-        if self.filter.nodes.size == 0:
-            return None
         tree = self.tree
-        nodes = self.filter.nodes[np.argsort(-self.filter.log_w, kind="stable")[:SIZE_NODES]]
-        parents = np.unique(tree.levels[2].parent[nodes])
+        if depth is not None:
+            if self.filter.nodes.size == 0:
+                return None
+            nodes = self.filter.nodes[np.argsort(-self.filter.log_w, kind="stable")[:SIZE_NODES]]
+            level, nodes, depths = 1, np.unique(tree.levels[2].parent[nodes]), depth * SIZE_FACTORS
+        else:
+            level, nodes, depths = 0, self._fresh_nodes, FRESH_DEPTHS_M
         scale = math.exp(self._log_scale)
         grid = self._size_grid
         places = []
-        for f in SIZE_FACTORS:
-            G = self._ground_at(self._depth * f, u_med)
+        for z in depths:
+            G = self._ground_at(float(z), u_med)
             if G is None:
                 return None
             places.append((G, float(self.cam.world_to_camera(G)[2]) / self._z0 / scale))
@@ -490,20 +509,20 @@ class Tracker:
             canon = self.canonical_mask(mask, G, k)
             if below is not None:
                 canon &= ~below
-            lw = level_weights(pyramid(canon)[1], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1,
-                               outside=None if below is None else pyramid(below)[1])
-            d = float(distances(lw, None, tree.levels[1].runs, indices=parents, offsets=grid).min())
+            lw = level_weights(pyramid(canon)[level], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1,
+                               outside=None if below is None else pyramid(below)[level])
+            d = float(distances(lw, None, tree.levels[level].runs, indices=nodes, offsets=grid).min())
             scores.append(d / max(float(lw.mask.mean()), 1e-6))
         scores = np.log(np.maximum(scores, 1e-9))
-        logf = np.log(SIZE_FACTORS)
+        logz = np.log(depths)
         i = int(np.argmin(scores))
-        best = logf[i]
-        if 0 < i < len(SIZE_FACTORS) - 1:
+        best = logz[i]
+        if 0 < i < len(depths) - 1:
             a, b, c = scores[i - 1:i + 2]
             curve = a - 2 * b + c
             if curve > 1e-9:
-                best += 0.5 * (a - c) / curve * (logf[i + 1] - logf[i])
-        return self._depth * math.exp(best)
+                best += 0.5 * (a - c) / curve * (logz[i + 1] - logz[i])
+        return math.exp(best)
 
     def _top_depth(self, mask: np.ndarray, top: int, height: float) -> float | None:
         """Camera depth of the subject's ground point from the silhouette's top row, or None.

@@ -539,6 +539,38 @@ def test_tracks_a_person_whose_feet_are_out_of_the_picture(wide_tree, shared_moc
     assert np.abs(np.median(depth)) < 0.15, np.median(depth)
 
 
+@pytest.fixture(scope="module")
+def close_camera():
+    """A webcam 1.45 m high, 1.6 m from the origin: a person there is seen from the thighs up."""
+    return default_camera(height_m=1.45, distance_m=1.6)
+
+
+@pytest.fixture(scope="module")
+def close_tree(small_database, close_camera):
+    from treemocap.tree import TreeConfig, build_tree
+
+    return build_tree(get_body("M04"), close_camera, database=small_database,
+                      config=TreeConfig(thresholds=(0.02, 0.012, 0.005)))
+
+
+def test_depth_of_a_person_close_to_a_webcam_at_head_height(close_tree, close_camera, shared_mocap):
+    """A 1.58 m subject tracked with the 1.70 m model, top of the head 0.13 m above the camera:
+    ranged on the head, the model's 0.12 m of extra height would double the distance (3.1
+    instead of 1.6 m). The silhouette's size is off by the sizes' ratio only."""
+    body = get_body("W06")
+    _, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 15, 6), shift=(0.0, 0.0), clip="02_04")
+    masks = render_silhouettes(body, poses, close_camera.scaled(320, 240))
+    assert masks[:, -1].any(axis=1).all()  # no feet in the picture
+    tr = Tracker(close_tree, close_camera)
+    depth = []
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+        assert r.joints_3d is not None, i
+        depth.append(close_camera.world_to_camera(r.root)[2] - close_camera.world_to_camera(poses[i, :3])[2])
+    assert abs(depth[0]) < 0.25, depth
+    assert np.abs(depth).max() < 0.3, depth
+
+
 def test_depth_holds_with_neither_end_to_range_on(wide_tree, shared_mocap):
     """Feet out of the picture and a raised hand on top that no pose explains: the depth
     comes from the silhouette's size and does not run towards the camera."""

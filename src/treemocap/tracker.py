@@ -97,6 +97,15 @@ DEPTH_SMOOTHING = 0.4
 DEPTH_SMOOTHING_AWAY = 0.15
 #: Fastest a subject's ground point may move in depth, metres per second.
 MAX_SPEED_M_S = 2.5
+#: Depth readings RELOCK_FRAMES frames in a row at least RELOCK_RATIO times the held depth
+#: (or at most its inverse) and within RELOCK_SPREAD (log) of each other replace it.
+RELOCK_RATIO = 1.25
+RELOCK_FRAMES = 5
+RELOCK_SPREAD = 0.1
+#: A track that starts on a silhouette at the picture's left or right edge (a person
+#: entering, whose lowest pixel need be no foot) takes each depth reading as it is while
+#: the silhouette stays there and for ENTERING_FRAMES frames after.
+ENTERING_FRAMES = 5
 #: Depth from the top row: the top pixel's ray must climb at least this slope and the
 #: top point lie this far above or below the camera to tell distance.
 TOP_MIN_SLOPE = 0.03
@@ -340,6 +349,9 @@ class Tracker:
         self._g0 = self.cam.project(self._anchor)
         self._contact_offset = np.zeros(3)  # lowest point of the last pose relative to its root column
         self._depth: float | None = None  # camera depth of the subject's ground point, m
+        self._readings: dict[int, float] = {}  # recent frames' depth readings (:meth:`_relock`)
+        self._frame = 0
+        self._entering = 0  # frames left of taking depth readings as they are (:data:`ENTERING_FRAMES`)
         self._prev_depth: float | None = None
         self._last_time: float | None = None
         self._dt = 1 / 30
@@ -361,8 +373,8 @@ class Tracker:
         self._grids = [_grid(r) for r in config.offset_radius]  # offsets searched per level
         self._size_grid = _grid(SIZE_OFFSET_RADIUS)
         top_yaw = _forward_yaw(tree.joints[tree.levels[0].rep]) - tree.facing_yaw
-        self._fresh_nodes = np.flatnonzero((np.cos(top_yaw) > math.cos(FRESH_YAW))
-                                           & self._head_on_top[tree.levels[0].rep])
+        fresh = (np.cos(top_yaw) > math.cos(FRESH_YAW)) & self._head_on_top[tree.levels[0].rep]
+        self._fresh_nodes = np.flatnonzero(fresh) if fresh.any() else np.arange(len(tree.levels[0]))
         self._smoother = PoseSmoother(config.smooth_hz, config.smooth_beta) if config.smooth_hz > 0 else None
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
@@ -436,6 +448,8 @@ class Tracker:
         depth = fuse_depths(from_feet, from_top)
         if depth is None or not MIN_DEPTH_M < depth < 50:
             depth = self._depth
+        elif self._relock(depth) or self._entering > 0:
+            pass  # the held depth is wrong, or comes from a person entering: take the reading
         elif self._depth is not None:
             # A foot lost by the background model moves the lowest pixel up, which reads
             # as further away: such readings are trusted less, and no reading moves the
@@ -451,6 +465,29 @@ class Tracker:
             return None
         self._depth = float(self.cam.world_to_camera(G)[2])
         return G, self._depth / self._z0
+
+    def _relock(self, reading: float) -> bool:
+        """Whether ``reading`` and the readings of the ``RELOCK_FRAMES - 1`` frames before it
+        all lie ``RELOCK_RATIO`` or more off the held depth, on one side, and within
+        ``RELOCK_SPREAD`` of their median: a lock on a wrong depth, not motion.
+
+        The held depth moves at most at ``MAX_SPEED_M_S``; a track started on a person
+        entering at the picture's side, whose lowest pixel is no foot, would otherwise
+        stay metres off for seconds. Called more than once for a frame, the last reading
+        counts.
+        """
+        frame = self._frame
+        seen = self._readings
+        seen[frame] = reading
+        for f in [f for f in seen if f <= frame - RELOCK_FRAMES]:
+            del seen[f]
+        if self._depth is None or len(seen) < RELOCK_FRAMES:
+            return False
+        r = np.log(np.array(list(seen.values())) / self._depth)
+        off = math.log(RELOCK_RATIO)
+        if not ((r > off).all() or (r < -off).all()) or np.abs(r - np.median(r)).max() > RELOCK_SPREAD:
+            return False
+        return True
 
     def _typical_contact(self) -> float:
         """:data:`contact_by_heading` at the tracked heading (facing the camera on a fresh track)."""
@@ -648,6 +685,7 @@ class Tracker:
             (:attr:`treemocap.silhouette.DistanceConfig.unsure_weight`).
         """
         res = FrameResult(frame, time_s, mask=mask)
+        self._frame = frame
         self._dt = float(np.clip(time_s - self._last_time, 1 / 120, 1.0)) if self._last_time is not None else 1 / 30
         self._last_time = time_s
         self._prev_depth = self._depth
@@ -666,6 +704,11 @@ class Tracker:
         if self.config.adapt_scale:
             self._measure_scale(mask)
         fresh = self.filter.nodes.size == 0
+        at_side = bool(mask[:, 0].any() or mask[:, -1].any())
+        if at_side and (fresh or self._entering > 0):
+            self._entering = ENTERING_FRAMES
+        else:
+            self._entering = max(self._entering - 1, 0)
         res = self._track(res, mask, unsure, *gp)
         if fresh:
             # the first pose's own lowest point fixes the depth: redo the frame with it

@@ -571,6 +571,49 @@ def test_depth_of_a_person_close_to_a_webcam_at_head_height(close_tree, close_ca
     assert np.abs(depth).max() < 0.3, depth
 
 
+def test_a_person_entering_at_the_side_is_ranged_once_inside(small_tree, shared_mocap):
+    """A walk (07_01) entering from the picture's left edge: the first silhouettes show an arm
+    and a shoulder, whose lowest pixel reads as metres away; once the person is inside, the
+    depth follows the feet at once instead of at walking speed."""
+    body = get_body("M04")
+    cam = default_camera()
+    _, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 4 * 40, 4), shift=(0.0, 0.0), clip="07_01")
+    poses[:, 0] = np.linspace(-2.2, -0.6, len(poses))  # sideways across the view, 3 m away
+    poses[:, 2] = 0.0
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    seen = masks.any(axis=(1, 2))
+    inside = seen & ~(masks[:, :, 0].any(axis=1) | masks[:, :, -1].any(axis=1))
+    enters, first = int(np.argmax(seen)), int(np.argmax(inside))
+    assert enters < first - 3 and first < 30  # seen at the edge first
+    tr = Tracker(small_tree, cam)
+    depth = []
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+        depth.append(np.nan if r.root is None else
+                     cam.world_to_camera(r.root)[2] - cam.world_to_camera(poses[i, :3])[2])
+    assert np.nanmax(np.abs(depth[first + 8:])) < 0.35, np.round(depth, 2)
+
+
+def test_relock_takes_readings_that_agree_far_from_the_held_depth(small_tree):
+    tr = Tracker(small_tree, default_camera())
+    tr._depth = 3.0
+
+    def feed(readings, start):
+        out = []
+        for k, z in enumerate(readings):
+            tr._frame = start + k
+            out.append(tr._relock(z))
+        return out
+
+    assert feed([4.5, 4.4, 4.6, 4.5, 4.5], 0) == [False] * 4 + [True]
+    assert not any(feed([4.5, 4.4, 3.1, 4.5, 4.5], 10))  # a reading near the held depth: motion
+    assert not any(feed([4.5, 6.0, 4.5, 6.0, 4.5], 20))  # far, but they disagree: glitches
+    assert not any(feed([4.5, 2.0, 4.5, 2.0, 4.5], 30))  # far on both sides
+    assert feed([2.0, 2.1, 2.0, 2.0, 2.05], 40)[-1]  # nearer works alike
+    tr._frame = 44
+    assert not tr._relock(3.0)  # the frame read again: its last reading counts
+
+
 def test_depth_holds_with_neither_end_to_range_on(wide_tree, shared_mocap):
     """Feet out of the picture and a raised hand on top that no pose explains: the depth
     comes from the silhouette's size and does not run towards the camera."""

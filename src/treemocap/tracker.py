@@ -95,6 +95,11 @@ HEAD_OFFSET_M = 0.12
 #: nearer and further than it.
 DEPTH_SMOOTHING = 0.4
 DEPTH_SMOOTHING_AWAY = 0.15
+#: The subject's speed in depth is the held depth's, smoothed by this gain per frame; the
+#: depth is predicted to move at it less this dead band, m/s (walking away, the smoothing
+#: alone lagged 0.3 m behind).
+DEPTH_SPEED_GAIN = 0.1
+DEPTH_SPEED_DEAD_M_S = 0.3
 #: Fastest a subject's ground point may move in depth, metres per second.
 MAX_SPEED_M_S = 2.5
 #: Depth readings RELOCK_FRAMES frames in a row at least RELOCK_RATIO times the held depth
@@ -351,6 +356,7 @@ class Tracker:
         self._depth: float | None = None  # camera depth of the subject's ground point, m
         self._readings: dict[int, float] = {}  # recent frames' depth readings (:meth:`_relock`)
         self._frame = 0
+        self._speed = self._prev_speed = 0.0  # of the depth, m/s: at the last frame's end, this frame's start
         self._entering = 0  # frames left of taking depth readings as they are (:data:`ENTERING_FRAMES`)
         self._prev_depth: float | None = None
         self._last_time: float | None = None
@@ -454,10 +460,17 @@ class Tracker:
             # A foot lost by the background model moves the lowest pixel up, which reads
             # as further away: such readings are trusted less, and no reading moves the
             # subject faster than a person walks.
-            step = depth - self._depth
+            # A subject walking steadily towards or away is predicted to go on at the speed
+            # seen, less a dead band that keeps one standing still from drifting.
+            speed = self._prev_speed
+            speed = 0.0 if abs(speed) < DEPTH_SPEED_DEAD_M_S else speed - math.copysign(DEPTH_SPEED_DEAD_M_S, speed)
+            predicted = self._depth + speed * self._dt
+            step = depth - predicted
             rate = DEPTH_SMOOTHING if step < 0 else DEPTH_SMOOTHING_AWAY
             limit = MAX_SPEED_M_S * self._dt
-            depth = self._depth + float(np.clip(rate * step, -limit, limit))
+            depth = self._depth + float(np.clip(predicted + rate * step - self._depth, -limit, limit))
+            self._speed = float((1.0 - DEPTH_SPEED_GAIN) * self._prev_speed
+                                + DEPTH_SPEED_GAIN * (depth - self._depth) / self._dt)
         if depth is None:
             return None
         G = self._ground_at(depth, u_med)
@@ -689,6 +702,7 @@ class Tracker:
         self._dt = float(np.clip(time_s - self._last_time, 1 / 120, 1.0)) if self._last_time is not None else 1 / 30
         self._last_time = time_s
         self._prev_depth = self._depth
+        self._prev_speed = self._speed = self._speed if self._depth is not None else 0.0
         area = mask.mean()
         gp = self.ground_position(mask) if area >= self.config.min_area else None
         if gp is None:

@@ -594,6 +594,32 @@ def test_a_person_entering_at_the_side_is_ranged_once_inside(small_tree, shared_
     assert np.nanmax(np.abs(depth[first + 8:])) < 0.35, np.round(depth, 2)
 
 
+def test_depth_keeps_up_with_a_subject_walking_away(small_tree, shared_mocap):
+    """1.2 m/s away from the camera: readings further away are trusted less (a lost foot reads
+    far), which alone left the depth 0.3 m behind; the speed seen carries it along."""
+    body = get_body("M04")
+    cam = default_camera()
+    _, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 2 * 60, 2), shift=(0.0, 0.0), clip="07_01")
+    poses[:, 0] = 0.0
+    poses[:, 2] = 1.0 - 1.2 * np.arange(len(poses)) / 30
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    tr = Tracker(small_tree, cam)
+    depth = []
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+        depth.append(cam.world_to_camera(r.root)[2] - cam.world_to_camera(poses[i, :3])[2])
+    assert abs(np.median(depth[30:])) < 0.15, np.round(depth, 2)
+
+
+def test_a_subject_standing_still_does_not_drift_in_depth(small_tree, shared_mocap):
+    body = get_body("M04")
+    cam, masks, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 3 * 60, 3), shift=(0.0, 0.0), clip="05_04")
+    masks = np.repeat(masks[:1], 60, axis=0)  # the first pose held
+    tr = Tracker(small_tree, cam)
+    z = [cam.world_to_camera(tr.process_mask(m, i, i / 30).root)[2] for i, m in enumerate(masks)]
+    assert np.ptp(z[5:]) < 0.03, np.round(z, 3)
+
+
 def test_relock_takes_readings_that_agree_far_from_the_held_depth(small_tree):
     tr = Tracker(small_tree, default_camera())
     tr._depth = 3.0

@@ -446,7 +446,8 @@ class Tracker:
             if top is not None and abs(top - self.cam.center[1]) < TOP_RANGE_RISE_M:
                 top = None  # a camera near head height: the top's height error swamps its depth
         from_top = self._top_depth(mask, rows[0], top) if rows[0] > 1 and top is not None else None
-        if from_feet is None and from_top is None:
+        sized = from_feet is None and from_top is None
+        if sized:
             # feet out of the picture (walking up to the camera, a close webcam) and no top
             # to range on (out of it too, a raised hand, or level with the camera): the
             # silhouette's size tells
@@ -461,8 +462,9 @@ class Tracker:
             # as further away: such readings are trusted less, and no reading moves the
             # subject faster than a person walks.
             # A subject walking steadily towards or away is predicted to go on at the speed
-            # seen, less a dead band that keeps one standing still from drifting.
-            speed = self._prev_speed
+            # seen, less a dead band that keeps one standing still from drifting; not on
+            # the size's reading, which is taken around the held depth and would follow it.
+            speed = 0.0 if sized else self._prev_speed
             speed = 0.0 if abs(speed) < DEPTH_SPEED_DEAD_M_S else speed - math.copysign(DEPTH_SPEED_DEAD_M_S, speed)
             predicted = self._depth + speed * self._dt
             step = depth - predicted

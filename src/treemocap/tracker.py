@@ -100,8 +100,11 @@ DEPTH_SMOOTHING_AWAY = 0.15
 #: alone lagged 0.3 m behind).
 DEPTH_SPEED_GAIN = 0.1
 DEPTH_SPEED_DEAD_M_S = 0.3
-#: Fastest a subject's ground point may move in depth, metres per second.
-MAX_SPEED_M_S = 2.5
+#: Fastest a subject's ground point may move in depth, metres per second: a person running
+#: (walking pace left a run towards the camera 0.4 m behind), or walking where only the
+#: silhouette's size tells the depth (a weak reading, taken around the held depth).
+MAX_SPEED_M_S = 5.0
+MAX_SIZED_SPEED_M_S = 2.5
 #: Depth readings RELOCK_FRAMES frames in a row at least RELOCK_RATIO times the held depth
 #: (or at most its inverse) and within RELOCK_SPREAD (log) of each other replace it.
 RELOCK_RATIO = 1.25
@@ -460,7 +463,7 @@ class Tracker:
         elif self._depth is not None:
             # A foot lost by the background model moves the lowest pixel up, which reads
             # as further away: such readings are trusted less, and no reading moves the
-            # subject faster than a person walks.
+            # subject faster than a person runs.
             # A subject walking steadily towards or away is predicted to go on at the speed
             # seen, less a dead band that keeps one standing still from drifting; not on
             # the size's reading, which is taken around the held depth and would follow it.
@@ -469,7 +472,7 @@ class Tracker:
             predicted = self._depth + speed * self._dt
             step = depth - predicted
             rate = DEPTH_SMOOTHING if step < 0 else DEPTH_SMOOTHING_AWAY
-            limit = MAX_SPEED_M_S * self._dt
+            limit = (MAX_SIZED_SPEED_M_S if sized else MAX_SPEED_M_S) * self._dt
             depth = self._depth + float(np.clip(predicted + rate * step - self._depth, -limit, limit))
             self._speed = float((1.0 - DEPTH_SPEED_GAIN) * self._prev_speed
                                 + DEPTH_SPEED_GAIN * (depth - self._depth) / self._dt)

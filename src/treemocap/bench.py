@@ -182,7 +182,8 @@ class BenchScene:
 
 #: The suite: the paper's motions (arm swing, pointing, golf towards the camera, turning
 #: around), the game's (walking sideways, crouching, both-arm raises), a long mixed
-#: sequence with a forced loss, and three more held-out clips.
+#: sequence with a forced loss, three more held-out clips, and three held-out clips of a
+#: subject on the move: entering at the picture's side, walking away, running across.
 SCENES: tuple[BenchScene, ...] = (
     BenchScene("arm_swing", motion="arm_swing", body="W06", seed=1, about="right arm swinging (Figure 4's motion)"),
     BenchScene("point_right", motion="point_right", body="M08", seed=2, about="pointing with the right arm"),
@@ -201,6 +202,12 @@ SCENES: tuple[BenchScene, ...] = (
     BenchScene("dance_turn", clip="05_03", body="M06", seed=10, about="dance with a turn step and folding arms"),
     BenchScene("dribble", clip="06_02", body="M01", hide=(40, 50), seed=11,
                about="basketball dribble, 10 frames hidden at 1.3 s (the player leaves the image after 3 s)"),
+    BenchScene("walk_in", clip="02_02", body="W09", yaw=120.0, offset=(-1.5, 1.1), seed=12,
+               about="a walk entering at the picture's side and going away at an angle"),
+    BenchScene("walk_away", clip="08_04", body="W13", yaw=-150.0, offset=(1.15, 1.7), seed=13,
+               about="a slow walk away from the camera, the back turned to it"),
+    BenchScene("run_across", clip="09_05", body="M05", yaw=90.0, offset=(-2.0, 0.0), seed=14,
+               about="a run entering at the picture's side and across it"),
 )
 
 #: Two short scenes for ``quick`` (scripted, so any mocap folder will do).

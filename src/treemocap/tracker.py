@@ -105,10 +105,11 @@ DEPTH_SPEED_DEAD_M_S = 0.3
 #: silhouette's size tells the depth (a weak reading, taken around the held depth).
 MAX_SPEED_M_S = 5.0
 MAX_SIZED_SPEED_M_S = 2.5
-#: Depth readings RELOCK_FRAMES frames in a row at least RELOCK_RATIO times the held depth
+#: Depth readings RELOCK_FRAMES frames (0.5 s at 30 fps; 5 followed a background model that lost
+#: the feet of a subject walking away) in a row at least RELOCK_RATIO times the held depth
 #: (or at most its inverse) and within RELOCK_SPREAD (log) of each other replace it.
 RELOCK_RATIO = 1.25
-RELOCK_FRAMES = 5
+RELOCK_FRAMES = 15
 RELOCK_SPREAD = 0.1
 #: A track that starts on a silhouette at the picture's left or right edge (a person
 #: entering, whose lowest pixel need be no foot) takes each depth reading as it is while
@@ -489,10 +490,10 @@ class Tracker:
         all lie ``RELOCK_RATIO`` or more off the held depth, on one side, and within
         ``RELOCK_SPREAD`` of their median: a lock on a wrong depth, not motion.
 
-        The held depth moves at most at ``MAX_SPEED_M_S``; a track started on a person
-        entering at the picture's side, whose lowest pixel is no foot, would otherwise
-        stay metres off for seconds. Called more than once for a frame, the last reading
-        counts.
+        The held depth moves at most at ``MAX_SPEED_M_S``; a track started on a wrong depth
+        (a person entering at the picture's side, whose lowest pixel is no foot, beyond
+        what ``ENTERING_FRAMES`` covers) would otherwise stay metres off for seconds.
+        Called more than once for a frame, the last reading counts.
         """
         frame = self._frame
         seen = self._readings

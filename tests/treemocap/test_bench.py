@@ -140,6 +140,7 @@ def test_suite_uses_held_out_clips_and_other_bodies():
     assert hides and all(b - a == 10 for a, b in hides)
     assert {"arm_swing", "point_right", "turn_around", "crouch", "raise_lower_arms", "mixed"} <= {
         s.motion for s in bench.SCENES}
+    assert {"02_02", "07_05", "08_04", "09_05"} <= {s.clip for s in bench.SCENES}  # walks and a run
 
 
 def test_scene_validation():

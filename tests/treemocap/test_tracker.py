@@ -8,8 +8,8 @@ from treemocap.camera import Camera, default_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
-from treemocap.tracker import (SHADOW_REACH_M, Tracker, TrackerConfig, contact_by_heading, estimate_height, median_column,
-                               occluded_mask)
+from treemocap.tracker import (RELOCK_FRAMES, SHADOW_REACH_M, Tracker, TrackerConfig, contact_by_heading,
+                               estimate_height, median_column, occluded_mask)
 
 
 def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2), clip="05_04"):
@@ -623,6 +623,7 @@ def test_a_subject_standing_still_does_not_drift_in_depth(small_tree, shared_moc
 def test_relock_takes_readings_that_agree_far_from_the_held_depth(small_tree):
     tr = Tracker(small_tree, default_camera())
     tr._depth = 3.0
+    n = RELOCK_FRAMES
 
     def feed(readings, start):
         out = []
@@ -631,12 +632,13 @@ def test_relock_takes_readings_that_agree_far_from_the_held_depth(small_tree):
             out.append(tr._relock(z))
         return out
 
-    assert feed([4.5, 4.4, 4.6, 4.5, 4.5], 0) == [False] * 4 + [True]
-    assert not any(feed([4.5, 4.4, 3.1, 4.5, 4.5], 10))  # a reading near the held depth: motion
-    assert not any(feed([4.5, 6.0, 4.5, 6.0, 4.5], 20))  # far, but they disagree: glitches
-    assert not any(feed([4.5, 2.0, 4.5, 2.0, 4.5], 30))  # far on both sides
-    assert feed([2.0, 2.1, 2.0, 2.0, 2.05], 40)[-1]  # nearer works alike
-    tr._frame = 44
+    far = 4.5 + 0.05 * np.sin(np.arange(n))
+    assert feed(far, 0) == [False] * (n - 1) + [True]
+    assert not any(feed(np.r_[far[:n // 2], 3.1, far[n // 2 + 1:]], 100))  # one near the held depth: motion
+    assert not any(feed(np.where(np.arange(n) % 2, 6.0, 4.5), 200))  # far, but they disagree: glitches
+    assert not any(feed(np.where(np.arange(n) % 2, 2.0, 4.5), 300))  # far on both sides
+    assert feed(2.0 + 0.02 * np.cos(np.arange(n)), 400)[-1]  # nearer works alike
+    tr._frame = 400 + n - 1
     assert not tr._relock(3.0)  # the frame read again: its last reading counts
 
 

@@ -504,9 +504,7 @@ class Tracker:
             return False
         r = np.log(np.array(list(seen.values())) / self._depth)
         off = math.log(RELOCK_RATIO)
-        if not ((r > off).all() or (r < -off).all()) or np.abs(r - np.median(r)).max() > RELOCK_SPREAD:
-            return False
-        return True
+        return bool(((r > off).all() or (r < -off).all()) and np.abs(r - np.median(r)).max() <= RELOCK_SPREAD)
 
     def _typical_contact(self) -> float:
         """:data:`contact_by_heading` at the tracked heading (facing the camera on a fresh track)."""

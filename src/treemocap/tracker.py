@@ -305,9 +305,10 @@ class _TreeView:
             d = (child_f - self.features[lv][parent]).reshape(-1, 15, 3)
             spread.append(float(np.sqrt((d ** 2).sum(-1).mean())))
         self.spread = tuple(spread)
-        yaw = [_forward_yaw(tree.joints[lv.rep]) - tree.facing_yaw for lv in tree.levels]
-        self.bias = tuple(np.exp(frontal_bias * (np.cos(y) - 1.0)) for y in yaw)
-        self.init_bias = tuple(np.exp(initial_bias * (np.cos(y) - 1.0)) for y in yaw)
+        # each node's front relative to facing the camera, radians
+        self.yaw = tuple(_forward_yaw(tree.joints[lv.rep]) - tree.facing_yaw for lv in tree.levels)
+        self.bias = tuple(np.exp(frontal_bias * (np.cos(y) - 1.0)) for y in self.yaw)
+        self.init_bias = tuple(np.exp(initial_bias * (np.cos(y) - 1.0)) for y in self.yaw)
 
 
 @dataclass
@@ -382,8 +383,7 @@ class Tracker:
         self._body = get_body(tree.body_id)
         self._grids = [_grid(r) for r in config.offset_radius]  # offsets searched per level
         self._size_grid = _grid(SIZE_OFFSET_RADIUS)
-        top_yaw = _forward_yaw(tree.joints[tree.levels[0].rep]) - tree.facing_yaw
-        fresh = (np.cos(top_yaw) > math.cos(FRESH_YAW)) & self._head_on_top[tree.levels[0].rep]
+        fresh = (np.cos(self.view.yaw[0]) > math.cos(FRESH_YAW)) & self._head_on_top[tree.levels[0].rep]
         self._fresh_nodes = np.flatnonzero(fresh) if fresh.any() else np.arange(len(tree.levels[0]))
         self._smoother = PoseSmoother(config.smooth_hz, config.smooth_beta) if config.smooth_hz > 0 else None
         h, w = tree.levels[LIMB_LEVEL].runs.shape

@@ -20,7 +20,10 @@ foreground when
   :attr:`BackgroundConfig.texture_ncc` while the intensity is
   :attr:`BackgroundConfig.texture_diff` standard deviations off. A shadow scales the texture
   and keeps the correlation; a person in front replaces it, even in the background's own
-  colours (dark trousers on grey gravel, skin before a tabby cat's fur).
+  colours (dark trousers on grey gravel, skin before a tabby cat's fur). Where the
+  texture is strong enough to show through a shadow's noise
+  (:attr:`BackgroundConfig.texture_snr`), a darker pixel that lost it is no shadow, and the
+  clean-up does not drop it as one.
 
 Unsure pixels (:meth:`BackgroundModel.segment`): background pixels darkened beyond the noise
 but within the shadow ratio. They are a cast shadow, or a dark part of the person before a
@@ -116,6 +119,13 @@ class BackgroundConfig:
         Standard deviations the intensity must be off for the texture test.
     texture_radius : int
         Half-size of the square correlation window, pixels.
+    texture_snr : float
+        Contrast, in noise standard deviations, from which the background's texture under
+        a darker pixel would survive a shadow: the local standard deviation of its
+        intensity, scaled by the frame's darkening there, over the pixel's. Where it is
+        this strong and the texture is lost, the pixel is no shadow and does not count as
+        shade in :func:`clean_mask` (dark grey trousers before lighter gravel); weaker
+        texture drowns in a shadow's noise, and its loss proves nothing.
     """
 
     chroma_threshold: float = 5.0
@@ -136,9 +146,11 @@ class BackgroundConfig:
     texture_std: float = 8.0
     texture_diff: float = 4.0
     texture_radius: int = 2
+    texture_snr: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("chroma_threshold", "intensity_threshold", "chroma_std_floor", "intensity_std_floor"):
+        for name in ("chroma_threshold", "intensity_threshold", "chroma_std_floor", "intensity_std_floor",
+                     "texture_snr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"BackgroundConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.shadow_ratio <= 1 <= self.highlight_ratio:
@@ -496,9 +508,10 @@ class BackgroundModel:
         k = 2 * self.config.texture_radius + 1
         return cv2.boxFilter(image, -1, (k, k), borderType=cv2.BORDER_REFLECT)
 
-    def _texture_lost(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(H, W) bool: textured background whose texture the frame does not show; and (H, W)
-        bool: pixels darker than the background."""
+    def _texture_lost(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(H, W) bool each: textured background whose texture the frame does not show;
+        pixels darker than the background; and pixels whose texture a shadow would keep
+        (:attr:`BackgroundConfig.texture_snr`)."""
         cfg = self.config
         i = frame.sum(axis=2, dtype=np.float32) * np.float32(1.0 / self.gain)
         mu = self.mean_intensity
@@ -509,7 +522,9 @@ class BackgroundModel:
         changed = np.abs(i - mu) > np.float32(cfg.texture_diff) * self.std_intensity
         darker = i < mu
         limit = np.where(darker, np.float32(cfg.texture_ncc_dark), np.float32(cfg.texture_ncc))
-        return self._textured & changed & (ncc < limit), darker
+        scale = mf / np.maximum(self._box_mean, np.float32(1.0))
+        strong = scale * scale * self._box_var > np.float32(cfg.texture_snr**2) * self.std_intensity**2
+        return self._textured & changed & (ncc < limit), darker, strong
 
     def estimate_gain(self, frame: np.ndarray) -> float:
         """Global gain of a frame relative to the background (1 = unchanged).
@@ -576,9 +591,9 @@ class BackgroundModel:
                   np.float32(cfg.shadow_ratio), np.float32(cfg.highlight_ratio),
                   np.float32(cfg.dark_intensity), out, unsure, shade)
         if max(cfg.texture_ncc, cfg.texture_ncc_dark) > -1:
-            lost, darker = self._texture_lost(frame)
+            lost, darker, strong = self._texture_lost(frame)
             out |= lost
-            shade |= lost & darker
+            shade = (shade | (lost & darker)) & ~(lost & strong)
         return out, unsure, shade
 
     def apply(self, frame: np.ndarray) -> np.ndarray:

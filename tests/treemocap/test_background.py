@@ -186,6 +186,27 @@ def test_texture_test_finds_a_person_in_the_backgrounds_own_colours():
     assert model.apply(frame)[shadow].mean() < 0.05
 
 
+def test_dark_legs_that_lose_a_strong_texture_are_kept_not_dropped_as_a_shadow():
+    """A red torso; below a flat grey band, where the darker knees can only be unsure, dark
+    flat legs before light gravel: a component of its own, darker than the background."""
+    rng = np.random.default_rng(11)
+    grain = cv2.GaussianBlur(rng.normal(0.0, 1.0, (H, W)).astype(np.float32), (0, 0), 1.5)
+    base = np.repeat((170.0 + 100.0 * grain)[..., None], 3, axis=2).clip(0, 255)
+    base[140:150] = 170.0
+    bg_frames = np.stack([_shot(base, 1.0, rng) for _ in range(10)])
+    frame = base.copy()
+    frame[60:140, 120:180] = (40, 40, 200)
+    frame[140:150, 130:170] = 120.0  # the knees: 0.7 of the band
+    legs = np.zeros((H, W), bool)
+    legs[150:220, 130:170] = True
+    frame[legs] = 100.0  # flat, 0.6 of the gravel's mean
+    frame = _shot(frame, 1.0, rng)
+    kept = bg.BackgroundModel.from_frames(bg_frames).apply(frame)
+    distrusted = bg.BackgroundModel.from_frames(bg_frames, config=bg.BackgroundConfig(texture_snr=1e6)).apply(frame)
+    assert kept[legs].mean() > 0.9
+    assert distrusted[legs].mean() < 0.1  # every texture distrusted: the legs read as a shadow's core
+
+
 @pytest.mark.parametrize("balance", [(0.9, 1.0, 1.1), (1.1, 1.0, 0.9), (1.08, 0.95, 1.0)])
 def test_white_balance_shift_is_undone(scene, balance):
     """An automatic white balance scales the channels apart; the silhouette must survive it."""

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import cv2
@@ -194,6 +194,15 @@ SMOOTH_ROOT_GAIN = 10.0
 SMOOTH_WARMUP_S = 0.3
 SMOOTH_RESET_RAD = math.radians(90.0)
 SMOOTH_RESET_M = 0.5
+#: :class:`LagSmoother`'s depth fit (:func:`local_depth`): the share of a window's frames
+#: that must have a depth reading, the Huber threshold in robust standard deviations, the
+#: least noise assumed (m), and the reweighting rounds.
+DEPTH_FIT_MIN_SHARE = 0.5
+DEPTH_FIT_SIGMA = 1.0
+DEPTH_FIT_HUBER = 2.0
+DEPTH_FIT_FAR = 3.0
+DEPTH_FIT_NOISE_M = 0.03
+DEPTH_FIT_ITERATIONS = 4
 
 
 def occluded_mask(bits: int) -> tuple[np.ndarray, np.ndarray]:
@@ -328,6 +337,9 @@ class FrameResult:
     spread_m: float = float("nan")
     mask: np.ndarray | None = None  # (240, 320) bool observed silhouette
     ms: dict = field(default_factory=dict)
+    depth_m: float | None = None  # camera depth of the ground point the root was placed at
+    depth_reading_m: float | None = None  # the frame's own reading of it (None: none, or entering)
+    depth_axis: np.ndarray | None = None  # (3,) world metres the root moves per metre of that depth
 
 
 class Tracker:
@@ -363,6 +375,8 @@ class Tracker:
         self._frame = 0
         self._speed = self._prev_speed = 0.0  # of the depth, m/s: at the last frame's end, this frame's start
         self._entering = 0  # frames left of taking depth readings as they are (:data:`ENTERING_FRAMES`)
+        self._reading: float | None = None  # the last call's depth reading (:meth:`ground_position`)
+        self._ground_u = 0.0  # and its column of the ground point
         self._prev_depth: float | None = None
         self._last_time: float | None = None
         self._dt = 1 / 30
@@ -457,7 +471,9 @@ class Tracker:
             # silhouette's size tells
             from_top = self._size_depth(mask, u_med, self._depth)
         depth = fuse_depths(from_feet, from_top)
-        if depth is None or not MIN_DEPTH_M < depth < 50:
+        self._reading = depth if depth is not None and MIN_DEPTH_M < depth < 50 else None
+        self._ground_u = u_med
+        if self._reading is None:
             depth = self._depth
         elif self._relock(depth) or self._entering > 0:
             pass  # the held depth is wrong, or comes from a person entering: take the reading
@@ -735,6 +751,10 @@ class Tracker:
             gp = self.ground_position(mask)
             if gp is not None:
                 res = self._track(FrameResult(frame, time_s, mask=mask), mask, unsure, *gp)
+        if res.pose is not None:
+            res.depth_m = self._depth
+            res.depth_reading_m = None if self._entering > 0 else self._reading
+            res.depth_axis = self._ground_at(self._depth + 1.0, self._ground_u) - self._ground_at(self._depth, self._ground_u)
         if self._smoother is not None and res.pose is not None:
             self.report(res, self._smoother(res.pose, time_s))
         return res
@@ -1117,6 +1137,14 @@ class LagSmoother:
     turned round against the window's (the root rotation) are left out altogether, so a
     flip lands on its own frame and a one-frame flip is smoothed away.
 
+    The depth is fitted again from the frames' own depth readings
+    (:attr:`FrameResult.depth_reading_m`; :func:`local_depth`): the tracker's causal depth
+    trails a subject walking towards or away from the camera (it trusts readings further
+    away little, as a lost foot gives them). Where at least :data:`DEPTH_FIT_MIN_SHARE` of
+    the window's frames have a reading, every frame of it is moved along its ground line
+    (:attr:`FrameResult.depth_axis`) to the depth fitted at the frame out before the poses
+    are averaged.
+
     Parameters
     ----------
     lag : int
@@ -1131,7 +1159,8 @@ class LagSmoother:
             raise ValueError(f"lag must be >= 0 frames, got {lag}")
         self.lag = int(lag)
         self._report = report
-        self._items: list[tuple[FrameResult, object, int]] = []  # (result, payload, stretch)
+        # (result, payload, stretch, the result as it came: its pose raw after the result's is smoothed)
+        self._items: list[tuple[FrameResult, object, int, FrameResult]] = []
         self._next = 0  # index in _items of the next frame out
         self._stretch = 0
 
@@ -1149,7 +1178,7 @@ class LagSmoother:
             last = self._items[-1][0]
             if last.pose is None or np.linalg.norm(result.pose[:3] - last.pose[:3]) > SMOOTH_RESET_M:
                 self._stretch += 1
-        self._items.append((result, payload, self._stretch))
+        self._items.append((result, payload, self._stretch, replace(result)))
         out = []
         while len(self._items) - 1 - self._next >= self.lag:
             out.append(self._emit())
@@ -1164,14 +1193,22 @@ class LagSmoother:
 
     def _emit(self) -> tuple[FrameResult, object]:
         c = self._next
-        res, payload, stretch = self._items[c]
+        res, payload, stretch, _ = self._items[c]
         lo = max(0, c - self.lag)
         if res.pose is not None and self.lag > 0:
-            window = [(i - c, r.pose) for i, (r, _, k) in enumerate(self._items[lo:c + self.lag + 1], lo)
+            window = [(i - c, raw, k) for i, (_, _, k, raw) in enumerate(self._items[lo:c + self.lag + 1], lo)
                       if k == stretch]
-            offsets = np.array([o for o, _ in window], np.float64)
+            offsets = np.array([o for o, _, _ in window], np.float64)
             weights = np.exp(-0.5 * (offsets / (self.lag / 3.0)) ** 2)
-            self._report(res, smooth_poses(np.stack([p for _, p in window]), weights))
+            poses = np.stack([r.pose for _, r, _ in window])
+            z = np.array([np.nan if r.depth_reading_m is None else r.depth_reading_m for _, r, _ in window])
+            has = np.isfinite(z) & np.array([r.depth_m is not None and r.depth_axis is not None for _, r, _ in window])
+            if has.sum() >= DEPTH_FIT_MIN_SHARE * (2 * self.lag + 1):
+                fitted = local_depth(offsets[has], z[has], np.exp(-0.5 * (offsets[has] / (DEPTH_FIT_SIGMA * self.lag)) ** 2))
+                for k, (_, r, _) in enumerate(window):
+                    if r.depth_m is not None and r.depth_axis is not None:
+                        poses[k, :3] += (fitted - r.depth_m) * r.depth_axis
+            self._report(res, smooth_poses(poses, weights))
         self._next += 1
         # keep the frames the next ones' windows reach back to
         drop = max(0, self._next - self.lag)
@@ -1217,6 +1254,43 @@ def smooth_poses(poses: np.ndarray, weights: np.ndarray) -> np.ndarray:
     u[:, :, 2] *= np.sign(np.linalg.det(u @ vt))[:, None]
     root = (w_frames[:, None] * poses[:, :3]).sum(axis=0) / w_frames.sum()
     return np.concatenate([root, matrix_to_euler_zyx(u @ vt).ravel()])
+
+
+def local_depth(offsets: np.ndarray, depths: np.ndarray, weights: np.ndarray) -> float:
+    """The depth at offset 0 of a robust weighted straight-line fit to depth readings.
+
+    Iteratively reweighted least squares with Huber weights: a reading more than
+    :data:`DEPTH_FIT_HUBER` robust standard deviations (1.4826 times the median absolute
+    residual, at least :data:`DEPTH_FIT_NOISE_M`) off the line counts for less, so a lost
+    foot's or a raised hand's reading does not bend it.
+
+    Parameters
+    ----------
+    offsets : (N,) float ndarray
+        Frames from the frame fitted (negative: before it).
+    depths : (N,) float ndarray
+        Camera depths, metres.
+    weights : (N,) float ndarray
+        Non-negative, not all zero.
+
+    Returns
+    -------
+    float
+        Metres.
+    """
+    t = np.asarray(offsets, np.float64)
+    z = np.asarray(depths, np.float64)
+    w0 = np.asarray(weights, np.float64)
+    A = np.stack([np.ones_like(t), t], axis=1)
+    w = w0
+    for _ in range(DEPTH_FIT_ITERATIONS):
+        sw = np.sqrt(w)
+        coef = np.linalg.lstsq(A * sw[:, None], z * sw, rcond=None)[0]
+        r = z - A @ coef
+        noise = max(1.4826 * float(np.median(np.abs(r))), DEPTH_FIT_NOISE_M)
+        r = np.where(r > 0, DEPTH_FIT_FAR * r, -r)
+        w = w0 / np.maximum(1.0, r / (DEPTH_FIT_HUBER * noise))
+    return float(coef[0])
 
 
 @numba.njit(cache=True)

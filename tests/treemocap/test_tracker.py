@@ -356,6 +356,52 @@ def test_lag_smoother_puts_a_flip_on_its_frame_drops_a_glitch_and_keeps_stretche
     np.testing.assert_allclose(got[9:], 0.6, atol=1e-9)
 
 
+@given(seed=st.integers(0, 2**31), slope=st.floats(-0.1, 0.1), start=st.floats(1.0, 6.0))
+@settings(max_examples=40, deadline=None)
+def test_local_depth_finds_the_line_through_readings_despite_a_lost_foot(seed, slope, start):
+    from treemocap.tracker import local_depth
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(-9.0, 10.0)
+    w = np.exp(-0.5 * (t / 9.0) ** 2)
+    z = start + slope * t
+    assert local_depth(t, z, w) == pytest.approx(start, abs=1e-9)
+    noisy = z + rng.normal(0.0, 0.01, t.size)
+    lost = noisy.copy()
+    lost[rng.choice(t.size, 3, replace=False)] += rng.uniform(0.5, 3.0, 3)  # feet lost: read far
+    assert abs(local_depth(t, lost, w) - start) < 0.03
+    assert abs(local_depth(t, lost, w) - start) < 0.25 * abs(float(np.average(lost, weights=w)) - start) + 1e-3
+
+
+def test_lag_smoother_moves_the_root_to_the_depth_the_readings_show():
+    """A subject walking away at 1.5 m/s whose causal depth trails by 0.3 m: the delayed output
+    is on the readings' line; with no readings the trailing depth stays."""
+    from treemocap.body import neutral_pose
+    from treemocap.tracker import FrameResult, LagSmoother
+
+    axis = np.array([0.1, 0.0, 0.995])  # the ground line of a column right of the centre
+    pose = neutral_pose(root_height_m=0.95)
+    depth = 3.0 + 0.05 * np.arange(40)
+    readings = depth.copy()
+    readings[[12, 20, 21]] += 1.5  # feet lost
+    held = depth - 0.3
+
+    def run(with_readings):
+        sm = LagSmoother(9, lambda res, p: setattr(res, "pose", p))
+        out = []
+        for i in range(40):
+            p = pose.copy()
+            p[:3] += (held[i] - 3.0) * axis
+            out += sm.push(FrameResult(i, i / 30, pose=p, depth_m=float(held[i]),
+                                       depth_reading_m=float(readings[i]) if with_readings else None,
+                                       depth_axis=axis))
+        out += sm.flush()
+        return np.array([(r.pose[:3] - pose[:3]) @ axis / (axis @ axis) + 3.0 for r, _ in out])
+
+    np.testing.assert_allclose(run(True), depth, atol=0.01)
+    np.testing.assert_allclose(run(False)[9:-9], held[9:-9], atol=1e-9)
+
+
 @given(seed=st.integers(0, 2**31), n=st.integers(1, 12))
 @settings(max_examples=40, deadline=None)
 def test_smooth_poses_keeps_equal_poses_and_ignores_order(seed, n):

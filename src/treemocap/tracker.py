@@ -195,8 +195,9 @@ SMOOTH_WARMUP_S = 0.3
 SMOOTH_RESET_RAD = math.radians(90.0)
 SMOOTH_RESET_M = 0.5
 #: :class:`LagSmoother`'s depth fit (:func:`local_depth`): the share of a window's frames
-#: that must have a depth reading, the Huber threshold in robust standard deviations, the
-#: least noise assumed (m), and the reweighting rounds.
+#: that must have a depth reading; the standard deviation of its time weights, in lags; the
+#: Huber threshold in robust standard deviations, and the factor on a residual further away
+#: (a lost foot reads far); the least noise assumed (m); and the reweighting rounds.
 DEPTH_FIT_MIN_SHARE = 0.5
 DEPTH_FIT_SIGMA = 1.0
 DEPTH_FIT_HUBER = 2.0
@@ -751,10 +752,11 @@ class Tracker:
             gp = self.ground_position(mask)
             if gp is not None:
                 res = self._track(FrameResult(frame, time_s, mask=mask), mask, unsure, *gp)
-        if res.pose is not None:
+        if res.pose is not None and self._depth is not None:
             res.depth_m = self._depth
             res.depth_reading_m = None if self._entering > 0 else self._reading
-            res.depth_axis = self._ground_at(self._depth + 1.0, self._ground_u) - self._ground_at(self._depth, self._ground_u)
+            u = self._ground_u
+            res.depth_axis = self._ground_at(self._depth + 1.0, u) - self._ground_at(self._depth, u)
         if self._smoother is not None and res.pose is not None:
             self.report(res, self._smoother(res.pose, time_s))
         return res
@@ -1196,17 +1198,20 @@ class LagSmoother:
         res, payload, stretch, _ = self._items[c]
         lo = max(0, c - self.lag)
         if res.pose is not None and self.lag > 0:
-            window = [(i - c, raw, k) for i, (_, _, k, raw) in enumerate(self._items[lo:c + self.lag + 1], lo)
+            window = [(i - c, raw) for i, (_, _, k, raw) in enumerate(self._items[lo:c + self.lag + 1], lo)
                       if k == stretch]
-            offsets = np.array([o for o, _, _ in window], np.float64)
+            offsets = np.array([o for o, _ in window], np.float64)
             weights = np.exp(-0.5 * (offsets / (self.lag / 3.0)) ** 2)
-            poses = np.stack([r.pose for _, r, _ in window])
-            z = np.array([np.nan if r.depth_reading_m is None else r.depth_reading_m for _, r, _ in window])
-            has = np.isfinite(z) & np.array([r.depth_m is not None and r.depth_axis is not None for _, r, _ in window])
+            poses = np.stack([r.pose for _, r in window])
+            placed = [r.depth_m is not None and r.depth_axis is not None for _, r in window]
+            z = np.array([r.depth_reading_m if p and r.depth_reading_m is not None else np.nan
+                          for p, (_, r) in zip(placed, window)])
+            has = np.isfinite(z)
             if has.sum() >= DEPTH_FIT_MIN_SHARE * (2 * self.lag + 1):
-                fitted = local_depth(offsets[has], z[has], np.exp(-0.5 * (offsets[has] / (DEPTH_FIT_SIGMA * self.lag)) ** 2))
-                for k, (_, r, _) in enumerate(window):
-                    if r.depth_m is not None and r.depth_axis is not None:
+                t = offsets[has]
+                fitted = local_depth(t, z[has], np.exp(-0.5 * (t / (DEPTH_FIT_SIGMA * self.lag)) ** 2))
+                for k, (p, (_, r)) in enumerate(zip(placed, window)):
+                    if p:
                         poses[k, :3] += (fitted - r.depth_m) * r.depth_axis
             self._report(res, smooth_poses(poses, weights))
         self._next += 1
@@ -1261,8 +1266,9 @@ def local_depth(offsets: np.ndarray, depths: np.ndarray, weights: np.ndarray) ->
 
     Iteratively reweighted least squares with Huber weights: a reading more than
     :data:`DEPTH_FIT_HUBER` robust standard deviations (1.4826 times the median absolute
-    residual, at least :data:`DEPTH_FIT_NOISE_M`) off the line counts for less, so a lost
-    foot's or a raised hand's reading does not bend it.
+    residual, at least :data:`DEPTH_FIT_NOISE_M`) off the line, or :data:`DEPTH_FIT_FAR`
+    times less further away, counts for less, so a lost foot's or a raised hand's reading
+    does not bend it.
 
     Parameters
     ----------

@@ -91,15 +91,13 @@ HAND_SPAN_M = 0.14
 #: track with the feet out of the picture ranges on it where the top is not a head).
 RAISED_HAND_REACH = 1.2
 HEAD_OFFSET_M = 0.12
-#: Weight of a new depth measurement against the running estimate (subjects move smoothly),
-#: nearer and further than it.
+#: The held depth is a robust straight line (:func:`local_depth`) through the depth readings
+#: of the last DEPTH_WINDOW_FRAMES frames, time-weighted with that standard deviation, where
+#: at least half of them have one; else, and on the size's reading, the reading's weight
+#: against the held depth, nearer and further than it (a lost foot reads far).
+DEPTH_WINDOW_FRAMES = 15
 DEPTH_SMOOTHING = 0.4
 DEPTH_SMOOTHING_AWAY = 0.15
-#: The subject's speed in depth is the held depth's, smoothed by this gain per frame; the
-#: depth is predicted to move at it less this dead band, m/s (walking away, the smoothing
-#: alone lagged 0.3 m behind).
-DEPTH_SPEED_GAIN = 0.1
-DEPTH_SPEED_DEAD_M_S = 0.3
 #: Fastest a subject's ground point may move in depth, metres per second: a person running
 #: (walking pace left a run towards the camera 0.4 m behind), or walking where only the
 #: silhouette's size tells the depth (a weak reading, taken around the held depth).
@@ -374,7 +372,6 @@ class Tracker:
         self._depth: float | None = None  # camera depth of the subject's ground point, m
         self._readings: dict[int, float] = {}  # recent frames' depth readings (:meth:`_relock`)
         self._frame = 0
-        self._speed = self._prev_speed = 0.0  # of the depth, m/s: at the last frame's end, this frame's start
         self._entering = 0  # frames left of taking depth readings as they are (:data:`ENTERING_FRAMES`)
         self._reading: float | None = None  # the last call's depth reading (:meth:`ground_position`)
         self._ground_u = 0.0  # and its column of the ground point
@@ -479,21 +476,21 @@ class Tracker:
         elif self._relock(depth) or self._entering > 0:
             pass  # the held depth is wrong, or comes from a person entering: take the reading
         elif self._depth is not None:
-            # A foot lost by the background model moves the lowest pixel up, which reads
-            # as further away: such readings are trusted less, and no reading moves the
-            # subject faster than a person runs.
-            # A subject walking steadily towards or away is predicted to go on at the speed
-            # seen, less a dead band that keeps one standing still from drifting; not on
-            # the size's reading, which is taken around the held depth and would follow it.
-            speed = 0.0 if sized else self._prev_speed
-            speed = 0.0 if abs(speed) < DEPTH_SPEED_DEAD_M_S else speed - math.copysign(DEPTH_SPEED_DEAD_M_S, speed)
-            predicted = self._depth + speed * self._dt
-            step = depth - predicted
-            rate = DEPTH_SMOOTHING if step < 0 else DEPTH_SMOOTHING_AWAY
+            # The recent readings' line follows a subject walking towards or away without
+            # lag, and a foot lost by the background model, which moves the lowest pixel
+            # up and reads far, does not bend it; the size's reading is taken around the
+            # held depth and would follow it, so it is only smoothed in. No reading moves
+            # the subject faster than a person runs.
+            frames = np.array([f for f in self._readings if f > self._frame - DEPTH_WINDOW_FRAMES], np.float64)
+            if not sized and 2 * frames.size >= DEPTH_WINDOW_FRAMES:
+                t = frames - self._frame
+                target = local_depth(t, np.array([self._readings[int(f)] for f in frames]),
+                                     np.exp(-0.5 * (t / DEPTH_WINDOW_FRAMES) ** 2))
+            else:
+                rate = DEPTH_SMOOTHING if depth < self._depth else DEPTH_SMOOTHING_AWAY
+                target = self._depth + rate * (depth - self._depth)
             limit = (MAX_SIZED_SPEED_M_S if sized else MAX_SPEED_M_S) * self._dt
-            depth = self._depth + float(np.clip(predicted + rate * step - self._depth, -limit, limit))
-            self._speed = float((1.0 - DEPTH_SPEED_GAIN) * self._prev_speed
-                                + DEPTH_SPEED_GAIN * (depth - self._depth) / self._dt)
+            depth = self._depth + float(np.clip(target - self._depth, -limit, limit))
         if depth is None:
             return None
         G = self._ground_at(depth, u_med)
@@ -513,13 +510,14 @@ class Tracker:
         Called more than once for a frame, the last reading counts.
         """
         frame = self._frame
-        seen = self._readings
+        seen = self._readings  # kept for the held depth's line too (DEPTH_WINDOW_FRAMES)
         seen[frame] = reading
-        for f in [f for f in seen if f <= frame - RELOCK_FRAMES]:
+        for f in [f for f in seen if f <= frame - max(RELOCK_FRAMES, DEPTH_WINDOW_FRAMES)]:
             del seen[f]
-        if self._depth is None or len(seen) < RELOCK_FRAMES:
+        run = [z for f, z in seen.items() if f > frame - RELOCK_FRAMES]
+        if self._depth is None or len(run) < RELOCK_FRAMES:
             return False
-        r = np.log(np.array(list(seen.values())) / self._depth)
+        r = np.log(np.array(run) / self._depth)
         off = math.log(RELOCK_RATIO)
         return bool(((r > off).all() or (r < -off).all()) and np.abs(r - np.median(r)).max() <= RELOCK_SPREAD)
 
@@ -723,7 +721,6 @@ class Tracker:
         self._dt = float(np.clip(time_s - self._last_time, 1 / 120, 1.0)) if self._last_time is not None else 1 / 30
         self._last_time = time_s
         self._prev_depth = self._depth
-        self._prev_speed = self._speed = self._speed if self._depth is not None else 0.0
         area = mask.mean()
         gp = self.ground_position(mask) if area >= self.config.min_area else None
         if gp is None:
@@ -1140,9 +1137,9 @@ class LagSmoother:
     flip lands on its own frame and a one-frame flip is smoothed away.
 
     The depth is fitted again from the frames' own depth readings
-    (:attr:`FrameResult.depth_reading_m`; :func:`local_depth`): the tracker's causal depth
-    trails a subject walking towards or away from the camera (it trusts readings further
-    away little, as a lost foot gives them). Where at least :data:`DEPTH_FIT_MIN_SHARE` of
+    (:attr:`FrameResult.depth_reading_m`; :func:`local_depth`) with those after the frame
+    too: the tracker's causal depth has only those before it, and the end of a line fitted
+    to them is its least certain point. Where at least :data:`DEPTH_FIT_MIN_SHARE` of
     the window's frames have a reading, every frame of it is moved along its ground line
     (:attr:`FrameResult.depth_axis`) to the depth fitted at the frame out before the poses
     are averaged.

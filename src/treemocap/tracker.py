@@ -1281,19 +1281,37 @@ def local_depth(offsets: np.ndarray, depths: np.ndarray, weights: np.ndarray) ->
     float
         Metres.
     """
-    t = np.asarray(offsets, np.float64)
-    z = np.asarray(depths, np.float64)
-    w0 = np.asarray(weights, np.float64)
-    A = np.stack([np.ones_like(t), t], axis=1)
-    w = w0
-    for _ in range(DEPTH_FIT_ITERATIONS):
-        sw = np.sqrt(w)
-        coef = np.linalg.lstsq(A * sw[:, None], z * sw, rcond=None)[0]
-        r = z - A @ coef
-        noise = max(1.4826 * float(np.median(np.abs(r))), DEPTH_FIT_NOISE_M)
-        r = np.where(r > 0, DEPTH_FIT_FAR * r, -r)
-        w = w0 / np.maximum(1.0, r / (DEPTH_FIT_HUBER * noise))
-    return float(coef[0])
+    return float(_local_depth(np.ascontiguousarray(offsets, np.float64), np.ascontiguousarray(depths, np.float64),
+                              np.ascontiguousarray(weights, np.float64), DEPTH_FIT_ITERATIONS, DEPTH_FIT_NOISE_M,
+                              DEPTH_FIT_FAR, DEPTH_FIT_HUBER))
+
+
+@numba.njit(cache=True)
+def _local_depth(t, z, w0, iterations, floor, far, huber):  # pragma: no cover - numba
+    w = w0.copy()
+    r = np.empty_like(z)
+    a = 0.0
+    for _ in range(iterations):
+        # weighted least squares of z = a + b t, in closed form
+        sw = st = stt = sz = stz = 0.0
+        for i in range(t.size):
+            sw += w[i]
+            st += w[i] * t[i]
+            stt += w[i] * t[i] * t[i]
+            sz += w[i] * z[i]
+            stz += w[i] * t[i] * z[i]
+        det = sw * stt - st * st
+        if det > 1e-12 * max(sw * stt, 1e-300):
+            a, b = (stt * sz - st * stz) / det, (sw * stz - st * sz) / det
+        else:  # the readings of one frame: their mean
+            a, b = sz / sw, 0.0
+        for i in range(t.size):
+            r[i] = z[i] - (a + b * t[i])
+        noise = max(1.4826 * np.median(np.abs(r)), floor)
+        for i in range(t.size):
+            e = far * r[i] if r[i] > 0 else -r[i]
+            w[i] = w0[i] / max(1.0, e / (huber * noise))
+    return a
 
 
 @numba.njit(cache=True)

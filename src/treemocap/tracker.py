@@ -336,6 +336,7 @@ class FrameResult:
     spread_m: float = float("nan")
     mask: np.ndarray | None = None  # (240, 320) bool observed silhouette
     ms: dict = field(default_factory=dict)
+    # set with the pose by the tracker (the reading may stay None):
     depth_m: float | None = None  # camera depth of the ground point the root was placed at
     depth_reading_m: float | None = None  # the frame's own reading of it (None: none, or entering)
     depth_axis: np.ndarray | None = None  # (3,) world metres the root moves per metre of that depth
@@ -1200,15 +1201,13 @@ class LagSmoother:
             offsets = np.array([o for o, _ in window], np.float64)
             weights = np.exp(-0.5 * (offsets / (self.lag / 3.0)) ** 2)
             poses = np.stack([r.pose for _, r in window])
-            placed = [r.depth_m is not None and r.depth_axis is not None for _, r in window]
-            z = np.array([r.depth_reading_m if p and r.depth_reading_m is not None else np.nan
-                          for p, (_, r) in zip(placed, window)])
+            z = np.array([np.nan if r.depth_reading_m is None else r.depth_reading_m for _, r in window])
             has = np.isfinite(z)
             if has.sum() >= DEPTH_FIT_MIN_SHARE * (2 * self.lag + 1):
                 t = offsets[has]
                 fitted = local_depth(t, z[has], np.exp(-0.5 * (t / (DEPTH_FIT_SIGMA * self.lag)) ** 2))
-                for k, (p, (_, r)) in enumerate(zip(placed, window)):
-                    if p:
+                for k, (_, r) in enumerate(window):
+                    if r.depth_axis is not None:
                         poses[k, :3] += (fitted - r.depth_m) * r.depth_axis
             self._report(res, smooth_poses(poses, weights))
         self._next += 1

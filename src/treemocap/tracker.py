@@ -92,10 +92,10 @@ HAND_SPAN_M = 0.14
 RAISED_HAND_REACH = 1.2
 HEAD_OFFSET_M = 0.12
 #: The held depth is a robust straight line (:func:`local_depth`) through the depth readings
-#: of the last DEPTH_WINDOW_FRAMES frames, time-weighted with that standard deviation, where
-#: at least half of them have one; else, and on the size's reading, the reading's weight
+#: of the last DEPTH_WINDOW_S seconds, time-weighted with that standard deviation, where at
+#: least half of its frames have one; else, and on the size's reading, the reading's weight
 #: against the held depth, nearer and further than it (a lost foot reads far).
-DEPTH_WINDOW_FRAMES = 15
+DEPTH_WINDOW_S = 0.5
 DEPTH_SMOOTHING = 0.4
 DEPTH_SMOOTHING_AWAY = 0.15
 #: Fastest a subject's ground point may move in depth, metres per second: a person running
@@ -371,7 +371,7 @@ class Tracker:
         self._g0 = self.cam.project(self._anchor)
         self._contact_offset = np.zeros(3)  # lowest point of the last pose relative to its root column
         self._depth: float | None = None  # camera depth of the subject's ground point, m
-        self._readings: dict[int, float] = {}  # recent frames' depth readings (:meth:`_relock`)
+        self._readings: dict[int, tuple[float, float]] = {}  # frame: time, depth reading (:meth:`_relock`)
         self._frame = 0
         self._entering = 0  # frames left of taking depth readings as they are (:data:`ENTERING_FRAMES`)
         self._reading: float | None = None  # the last call's depth reading (:meth:`ground_position`)
@@ -482,11 +482,11 @@ class Tracker:
             # up and reads far, does not bend it; the size's reading is taken around the
             # held depth and would follow it, so it is only smoothed in. No reading moves
             # the subject faster than a person runs.
-            frames = np.array([f for f in self._readings if f > self._frame - DEPTH_WINDOW_FRAMES], np.float64)
-            if not sized and 2 * frames.size >= DEPTH_WINDOW_FRAMES:
-                t = frames - self._frame
-                target = local_depth(t, np.array([self._readings[int(f)] for f in frames]),
-                                     np.exp(-0.5 * (t / DEPTH_WINDOW_FRAMES) ** 2))
+            since = self._last_time - DEPTH_WINDOW_S + 1e-9
+            recent = np.array([tz for tz in self._readings.values() if tz[0] > since])
+            if not sized and 2 * len(recent) * self._dt >= DEPTH_WINDOW_S:
+                t = recent[:, 0] - self._last_time
+                target = local_depth(t, recent[:, 1], np.exp(-0.5 * (t / DEPTH_WINDOW_S) ** 2))
             else:
                 rate = DEPTH_SMOOTHING if depth < self._depth else DEPTH_SMOOTHING_AWAY
                 target = self._depth + rate * (depth - self._depth)
@@ -511,11 +511,12 @@ class Tracker:
         Called more than once for a frame, the last reading counts.
         """
         frame = self._frame
-        seen = self._readings  # kept for the held depth's line too (DEPTH_WINDOW_FRAMES)
-        seen[frame] = reading
-        for f in [f for f in seen if f <= frame - max(RELOCK_FRAMES, DEPTH_WINDOW_FRAMES)]:
+        seen = self._readings  # kept for the held depth's line too (DEPTH_WINDOW_S)
+        seen[frame] = (self._last_time, reading)
+        since = self._last_time - DEPTH_WINDOW_S + 1e-9
+        for f in [f for f, (t, _) in seen.items() if f <= frame - RELOCK_FRAMES and t <= since]:
             del seen[f]
-        run = [z for f, z in seen.items() if f > frame - RELOCK_FRAMES]
+        run = [z for f, (_, z) in seen.items() if f > frame - RELOCK_FRAMES]
         if self._depth is None or len(run) < RELOCK_FRAMES:
             return False
         r = np.log(np.array(run) / self._depth)

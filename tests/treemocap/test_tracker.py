@@ -675,6 +675,7 @@ def test_relock_takes_readings_that_agree_far_from_the_held_depth(small_tree):
         out = []
         for k, z in enumerate(readings):
             tr._frame = start + k
+            tr._last_time = tr._frame / 30
             out.append(tr._relock(z))
         return out
 
@@ -685,6 +686,7 @@ def test_relock_takes_readings_that_agree_far_from_the_held_depth(small_tree):
     assert not any(feed(np.where(np.arange(n) % 2, 2.0, 4.5), 300))  # far on both sides
     assert feed(2.0 + 0.02 * np.cos(np.arange(n)), 400)[-1]  # nearer works alike
     tr._frame = 400 + n - 1
+    tr._last_time = tr._frame / 30
     assert not tr._relock(3.0)  # the frame read again: its last reading counts
 
 

@@ -371,13 +371,14 @@ class Tracker:
         self._g0 = self.cam.project(self._anchor)
         self._contact_offset = np.zeros(3)  # lowest point of the last pose relative to its root column
         self._depth: float | None = None  # camera depth of the subject's ground point, m
-        self._readings: dict[int, tuple[float, float]] = {}  # frame: time, depth reading (:meth:`_relock`)
+        self._readings: dict[int, tuple[float, float]] = {}  # frame: clock time, depth reading (:meth:`_relock`)
         self._frame = 0
         self._entering = 0  # frames left of taking depth readings as they are (:data:`ENTERING_FRAMES`)
         self._reading: float | None = None  # the last call's depth reading (:meth:`ground_position`)
         self._ground_u = 0.0  # and its column of the ground point
         self._prev_depth: float | None = None
         self._last_time: float | None = None
+        self._clock = 0.0  # the frames' time, each step clipped as ``_dt`` is: always advancing, s
         self._dt = 1 / 30
         self._occluded_bits = 0
         box = runs_bbox(tree.levels[2].runs)
@@ -482,10 +483,10 @@ class Tracker:
             # up and reads far, does not bend it; the size's reading is taken around the
             # held depth and would follow it, so it is only smoothed in. No reading moves
             # the subject faster than a person runs.
-            since = self._last_time - DEPTH_WINDOW_S + 1e-9
+            since = self._clock - DEPTH_WINDOW_S + 1e-9
             recent = np.array([tz for tz in self._readings.values() if tz[0] > since])
             if not sized and 2 * len(recent) * self._dt >= DEPTH_WINDOW_S:
-                t = recent[:, 0] - self._last_time
+                t = recent[:, 0] - self._clock
                 target = local_depth(t, recent[:, 1], np.exp(-0.5 * (t / DEPTH_WINDOW_S) ** 2))
             else:
                 rate = DEPTH_SMOOTHING if depth < self._depth else DEPTH_SMOOTHING_AWAY
@@ -512,8 +513,8 @@ class Tracker:
         """
         frame = self._frame
         seen = self._readings  # kept for the held depth's line too (DEPTH_WINDOW_S)
-        seen[frame] = (self._last_time, reading)
-        since = self._last_time - DEPTH_WINDOW_S + 1e-9
+        seen[frame] = (self._clock, reading)
+        since = self._clock - DEPTH_WINDOW_S + 1e-9
         for f in [f for f, (t, _) in seen.items() if f <= frame - RELOCK_FRAMES and t <= since]:
             del seen[f]
         run = [z for f, (_, z) in seen.items() if f > frame - RELOCK_FRAMES]
@@ -722,6 +723,7 @@ class Tracker:
         self._frame = frame
         self._dt = float(np.clip(time_s - self._last_time, 1 / 120, 1.0)) if self._last_time is not None else 1 / 30
         self._last_time = time_s
+        self._clock += self._dt
         self._prev_depth = self._depth
         area = mask.mean()
         gp = self.ground_position(mask) if area >= self.config.min_area else None

@@ -666,6 +666,18 @@ def test_a_subject_standing_still_does_not_drift_in_depth(small_tree, shared_moc
     assert np.ptp(z[5:]) < 0.03, np.round(z, 3)
 
 
+def test_frame_times_that_do_not_advance_keep_the_depth_memory_bounded(small_tree, shared_mocap):
+    """A caller whose clock stands still (one time for every frame): the readings kept for
+    the held depth's line still age out, and the tracker keeps tracking."""
+    from treemocap.tracker import DEPTH_WINDOW_S
+
+    cam, masks, _, _ = _sequence(shared_mocap, get_body("M04"))
+    tr = Tracker(small_tree, cam)
+    for i in range(90):
+        assert tr.process_mask(masks[i % len(masks)], i, 0.0).joints_3d is not None
+    assert len(tr._readings) <= RELOCK_FRAMES + DEPTH_WINDOW_S * 120 + 1
+
+
 def test_relock_takes_readings_that_agree_far_from_the_held_depth(small_tree):
     tr = Tracker(small_tree, default_camera())
     tr._depth = 3.0
@@ -675,7 +687,7 @@ def test_relock_takes_readings_that_agree_far_from_the_held_depth(small_tree):
         out = []
         for k, z in enumerate(readings):
             tr._frame = start + k
-            tr._last_time = tr._frame / 30
+            tr._clock = tr._frame / 30
             out.append(tr._relock(z))
         return out
 
@@ -686,7 +698,7 @@ def test_relock_takes_readings_that_agree_far_from_the_held_depth(small_tree):
     assert not any(feed(np.where(np.arange(n) % 2, 2.0, 4.5), 300))  # far on both sides
     assert feed(2.0 + 0.02 * np.cos(np.arange(n)), 400)[-1]  # nearer works alike
     tr._frame = 400 + n - 1
-    tr._last_time = tr._frame / 30
+    tr._clock = tr._frame / 30
     assert not tr._relock(3.0)  # the frame read again: its last reading counts
 
 

@@ -483,7 +483,7 @@ class Tracker:
             # up and reads far, does not bend it; the size's reading is taken around the
             # held depth and would follow it, so it is only smoothed in. No reading moves
             # the subject faster than a person runs.
-            since = self._clock - DEPTH_WINDOW_S + 1e-9
+            since = self._window_start
             recent = np.array([tz for tz in self._readings.values() if tz[0] > since])
             if not sized and 2 * len(recent) * self._dt >= DEPTH_WINDOW_S:
                 t = recent[:, 0] - self._clock
@@ -501,6 +501,11 @@ class Tracker:
         self._depth = float(self.cam.world_to_camera(G)[2])
         return G, self._depth / self._z0
 
+    @property
+    def _window_start(self) -> float:
+        """Clock time after which a reading lies within the held depth's ``DEPTH_WINDOW_S``."""
+        return self._clock - DEPTH_WINDOW_S + 1e-9  # the margin: times summed from clipped steps
+
     def _relock(self, reading: float) -> bool:
         """Whether ``reading`` and the readings of the ``RELOCK_FRAMES - 1`` frames before it
         all lie ``RELOCK_RATIO`` or more off the held depth, on one side, and within
@@ -514,7 +519,7 @@ class Tracker:
         frame = self._frame
         seen = self._readings  # kept for the held depth's line too (DEPTH_WINDOW_S)
         seen[frame] = (self._clock, reading)
-        since = self._clock - DEPTH_WINDOW_S + 1e-9
+        since = self._window_start
         for f in [f for f, (t, _) in seen.items() if f <= frame - RELOCK_FRAMES and t <= since]:
             del seen[f]
         run = [z for f, (_, z) in seen.items() if f > frame - RELOCK_FRAMES]
@@ -1272,7 +1277,7 @@ def local_depth(offsets: np.ndarray, depths: np.ndarray, weights: np.ndarray) ->
     Parameters
     ----------
     offsets : (N,) float ndarray
-        Frames from the frame fitted (negative: before it).
+        Time from the point fitted, in frames or seconds alike (negative: before it).
     depths : (N,) float ndarray
         Camera depths, metres.
     weights : (N,) float ndarray

@@ -61,7 +61,7 @@ zero column, padded by a margin for offsets), a model silhouette stored as row r
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, Sequence
 
 import cv2
@@ -227,6 +227,7 @@ class Runs:
     end: np.ndarray
     offsets: np.ndarray
     shape: tuple[int, int]
+    _flat: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         for name in ("row", "start", "end"):
@@ -252,6 +253,25 @@ class Runs:
     def nbytes(self) -> int:
         """Memory held by the arrays, bytes."""
         return self.row.nbytes + self.start.nbytes + self.end.nbytes + self.offsets.nbytes
+
+    def flat_positions(self, stride: int) -> tuple[np.ndarray, np.ndarray]:
+        """Each run's start and end as positions in a row-major table of row length ``stride``.
+
+        Kept after the first call for a stride (8 bytes a run): a batch scored whole at
+        one offset (the top level, every frame) then reads two positions a run instead of
+        three coordinates.
+
+        Returns
+        -------
+        start, end : (R,) int32 ndarray
+            ``row * stride + start`` and ``row * stride + end``.
+        """
+        if stride not in self._flat:
+            if self.shape[0] * stride >= 2 ** 31:
+                raise ValueError(f"a table of {self.shape[0]} rows of {stride} is too large for int32 positions")
+            first = self.row.astype(np.int32) * np.int32(stride)
+            self._flat[stride] = (first + self.start, first + self.end)
+        return self._flat[stride]
 
     def subset(self, indices: np.ndarray | Sequence[int]) -> Runs:
         """The silhouettes ``indices`` (any order, repeats allowed) as a new batch.
@@ -853,6 +873,12 @@ def frame_weights(
 
 # --------------------------------------------------------------------------- distances
 
+#: A batch at one offset of at least this share of a Runs' silhouettes reads the runs'
+#: table positions (:meth:`Runs.flat_positions`, kept): the top level, scored whole every
+#: frame, in half the time. Smaller batches (a few children at the finer levels, whose
+#: tables would take 140 MB) work them out as they go.
+FLAT_BATCH_SHARE = 0.25
+
 
 @numba.njit(cache=True, fastmath=True)
 def _distances(prefix, constant, inv_area, margin, offsets, row, start, end, indices, shifts, out):  # pragma: no cover
@@ -890,6 +916,17 @@ def _distances(prefix, constant, inv_area, margin, offsets, row, start, end, ind
             out[a, k] = (constant + acc) * inv_area
 
 
+@numba.njit(cache=True, fastmath=True)
+def _distances_flat(flat, constant, inv_area, offsets, flat_start, flat_end, indices, out):  # pragma: no cover
+    # one offset for all, the table positions of the runs given (Runs.flat_positions)
+    for a in range(indices.size):
+        i = indices[a]
+        acc = 0.0
+        for j in range(offsets[i], offsets[i + 1]):
+            acc += flat[flat_end[j]] - flat[flat_start[j]]
+        out[a] = (constant + acc) * inv_area
+
+
 def distances(
     weights: FrameWeights | LevelWeights,
     level: int | None,
@@ -924,7 +961,27 @@ def distances(
     shifts = np.zeros((1, 2), np.int64) if offsets is None else np.asarray(offsets)
     if shifts.ndim != 2 or shifts.shape[1] != 2 or not np.issubdtype(shifts.dtype, np.integer):
         raise ValueError(f"offsets must be a (K, 2) integer array of (dx, dy), got {shifts.dtype} {shifts.shape}")
+    if shifts.shape[0] == 1 and FLAT_BATCH_SHARE * len(runs) <= idx.size:
+        # one offset for a large batch: the runs' kept table positions, the table shifted once
+        lw = _level_of(weights, level, runs)
+        dx, dy = (int(v) for v in shifts[0])
+        m = lw.max_offset
+        if max(abs(dx), abs(dy)) > m:
+            raise ValueError(f"offsets must be at most {m} pixels, got {max(abs(dx), abs(dy))}")
+        stride = lw.prefix.shape[1]
+        flat_start, flat_end = runs.flat_positions(stride)
+        out = np.empty((idx.size, 1), np.float32)
+        _distances_flat(lw.prefix.ravel()[(dy + m) * stride + dx + m:], lw.constant, 1.0 / lw.window_area,
+                        runs.offsets, flat_start, flat_end, idx, out[:, 0])
+        return out
     return distances_each(weights, level, runs, idx, np.broadcast_to(shifts, (idx.size,) + shifts.shape))
+
+
+def _level_of(weights: FrameWeights | LevelWeights, level: int | None, runs: Runs) -> LevelWeights:
+    lw = weights if isinstance(weights, LevelWeights) else weights.levels[level]
+    if runs.shape != lw.shape:
+        raise ValueError(f"runs have shape {runs.shape} but the level has shape {lw.shape}")
+    return lw
 
 
 def distances_each(
@@ -946,9 +1003,7 @@ def distances_each(
     (M, K) float32 ndarray
         ``distances(weights, level, runs, indices=[i], offsets=offsets[a])`` in row ``a``.
     """
-    lw = weights if isinstance(weights, LevelWeights) else weights.levels[level]
-    if runs.shape != lw.shape:
-        raise ValueError(f"runs have shape {runs.shape} but the level has shape {lw.shape}")
+    lw = _level_of(weights, level, runs)
     idx = _check_indices(indices, len(runs))
     shifts = np.asarray(offsets)
     if shifts.ndim != 3 or shifts.shape[0] != idx.size or shifts.shape[2] != 2 \

@@ -236,6 +236,21 @@ def test_frame_weights_levels_and_errors():
         sil.distances(fw, 0, coarse, offsets=[1, 2])
 
 
+@FAST
+@given(seed=st.integers(0, 2**31), level=st.integers(0, 2), dx=st.integers(-3, 3), dy=st.integers(-3, 3))
+def test_whole_batch_at_one_offset_matches_per_silhouette(seed, level, dx, dy):
+    # the whole batch at one offset reads the runs' kept table positions
+    obs, *models = random_masks(seed, 6, sil.LEVEL_SHAPES[level])
+    runs = sil.masks_to_runs(np.stack(models))
+    lw = sil.level_weights(obs, config=sil.DistanceConfig("nwxor"), max_offset=3)
+    whole = sil.distances(lw, None, runs, offsets=[(dx, dy)])[:, 0]
+    each = sil.distances_each(lw, None, runs, np.arange(len(runs)), np.full((len(runs), 2, 2), (dx, dy)))[:, 0]
+    np.testing.assert_allclose(whole, each, rtol=1e-6, atol=1e-9)
+    ref = [sil.distance_reference(obs, m, lw.weight, (dx, dy)) for m in models]
+    np.testing.assert_allclose(whole, ref, rtol=1e-6, atol=1e-9)
+    assert runs.flat_positions(lw.prefix.shape[1])[0] is runs.flat_positions(lw.prefix.shape[1])[0]
+
+
 def test_distances_each_equals_distances_per_silhouette():
     obs, *models = random_masks(7, 5, sil.LEVEL_SHAPES[1])
     runs = sil.masks_to_runs(np.stack(models))

@@ -90,6 +90,9 @@ HAND_SPAN_M = 0.14
 #: Height of a hand raised over the head, as a fraction of the standing height (a fresh
 #: track with the feet out of the picture ranges on it where the top is not a head).
 RAISED_HAND_REACH = 1.2
+#: The highest a subject standing on the ground reaches, as a fraction of the standing
+#: height (hands raised over the head, with a margin for the size's error).
+TALLEST_REACH = 1.5
 HEAD_OFFSET_M = 0.12
 #: The held depth is a robust straight line (:func:`local_depth`) through the depth readings
 #: of the last DEPTH_WINDOW_S seconds, time-weighted with that standard deviation, where at
@@ -449,7 +452,7 @@ class Tracker:
         from_feet = None
         if np.all(np.isfinite(foot)) and foot[1] < mask.shape[0] - 1.5:
             g = self.cam.ground_point(foot)
-            if np.all(np.isfinite(g)):
+            if np.all(np.isfinite(g)) and self._could_stand_at(g, rows[0]):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
         u_med = median_column(mask)
         top = self._top_height
@@ -500,6 +503,21 @@ class Tracker:
             return None
         self._depth = float(self.cam.world_to_camera(G)[2])
         return G, self._depth / self._z0
+
+    def _could_stand_at(self, ground: np.ndarray, top: int) -> bool:
+        """Whether a subject standing on ``ground`` (the lowest pixel's ground point) could
+        reach up to silhouette row ``top``: ``TALLEST_REACH`` of the body's height at the
+        subject's scale.
+
+        A silhouette that runs higher has no foot at its lowest pixel: a slice of a person
+        near the camera and mostly beyond the picture's side, whose lowest pixel is a hip or
+        a hand, reads as standing 10 m away.
+        """
+        if TALLEST_REACH is None:
+            return True
+        reach = TALLEST_REACH * math.exp(self._log_scale) * self._body.height_m
+        v = self.cam.project(ground + np.array([0.0, reach, 0.0]))[1]
+        return not np.isfinite(v) or top >= v
 
     @property
     def _window_start(self) -> float:

@@ -640,6 +640,27 @@ def test_a_person_entering_at_the_side_is_ranged_once_inside(small_tree, shared_
     assert np.nanmax(np.abs(depth[first + 8:])) < 0.35, np.round(depth, 2)
 
 
+def test_a_lowest_pixel_nobody_standing_there_could_reach_from_is_no_foot(small_tree, monkeypatch):
+    """A slice of a person beyond the picture's left edge (an arm at hip height): its lowest
+    pixel's ground point lies 9 m away, where nobody reaches up to the slice's top row."""
+    import treemocap.tracker as tracker
+
+    cam = default_camera()
+    mask = np.zeros((240, 320), bool)
+    mask[60:150, :20] = True
+    low = cam.scaled(320, 240).ground_point(np.array([10.0, 150.0]))
+    feet = cam.world_to_camera(low)[2]
+    assert 8.0 < feet < 10.0
+
+    def depth() -> float:
+        G, _ = Tracker(small_tree, cam).ground_position(mask)
+        return float(cam.world_to_camera(G)[2])
+
+    assert depth() < 7.0
+    monkeypatch.setattr(tracker, "TALLEST_REACH", None)
+    assert depth() > 8.0
+
+
 def test_depth_keeps_up_with_a_subject_walking_away(small_tree, shared_mocap):
     """1.2 m/s away from the camera: readings further away are trusted less (a lost foot reads
     far), which alone left the depth 0.3 m behind; the speed seen carries it along."""

@@ -6,7 +6,9 @@ Model
 -----
 Each pixel keeps a Gaussian (diagonal covariance) of its chromaticity ``(r, g) = (R, G) / I``,
 ``I = R + G + B``, and a Gaussian of its intensity ``I`` (0..765), learnt from frames of the
-empty scene after dividing each by its global gain (see below). A pixel of a new frame is
+empty scene after dividing each by its global gain (see below); a pixel's samples far from
+the cluster of most of them (someone passing through those frames) are left out. A pixel
+of a new frame is
 foreground when
 
 * its chromaticity is further than :attr:`BackgroundConfig.chroma_threshold` in Mahalanobis
@@ -72,6 +74,11 @@ GAIN_GRID_STEP = 4
 GAIN_MIN_SAMPLES = 32
 #: Channel gains (white balance) closer to 1 than this are left alone.
 WHITE_BALANCE_MIN = 0.02
+#: The shortest interval holding half of a Gaussian's samples, in standard deviations.
+SHORTEST_HALF_TO_SD = 1.349
+#: Fewer background frames than this are fitted without leaving samples out (a median of
+#: one or two frames tells nothing of which is the odd one).
+MIN_ROBUST_FRAMES = 3
 
 
 @dataclass(frozen=True)
@@ -126,6 +133,14 @@ class BackgroundConfig:
         this strong and the texture is lost, the pixel is no shadow and does not count as
         shade in :func:`clean_mask` (dark grey trousers before lighter gravel); weaker
         texture drowns in a shadow's noise, and its loss proves nothing.
+    fit_outlier_sd : float
+        In :meth:`BackgroundModel.fit`, a pixel's samples further than this many robust
+        standard deviations (from the shortest interval holding half of them, at least the
+        floors above) from that interval's middle, in intensity or in chromaticity, are left
+        out of its Gaussians: a person passing through the frames of the "empty" scene (a
+        video of the subject moving about, given as its own background) leaves no trace
+        where the pixel shows the background in more than half of them. ``inf`` keeps
+        every sample.
     """
 
     chroma_threshold: float = 5.0
@@ -147,10 +162,11 @@ class BackgroundConfig:
     texture_diff: float = 4.0
     texture_radius: int = 2
     texture_snr: float = 3.0
+    fit_outlier_sd: float = 6.0
 
     def __post_init__(self) -> None:
         for name in ("chroma_threshold", "intensity_threshold", "chroma_std_floor", "intensity_std_floor",
-                     "texture_snr"):
+                     "texture_snr", "fit_outlier_sd"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"BackgroundConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.shadow_ratio <= 1 <= self.highlight_ratio:
@@ -233,6 +249,24 @@ def _classify(frame, mean_chroma, inv_var, mean_i, inv_mean_i, inv_std_i, gain, 
                 out[r, c] = (dr * dr * inv_var[r, c, 0] + dg * dg * inv_var[r, c, 1]) * (s * s) > chroma_t2
             unsure[r, c] = not out[r, c] and di < -int_t
             shade[r, c] = out[r, c] and q < one
+
+
+def _near_mode(samples: np.ndarray, floor: float, k: float) -> np.ndarray:
+    """(N, ...) bool: the samples within ``k`` robust standard deviations (at least ``floor``)
+    of the middle of the shortest interval holding half of them (over axis 0).
+
+    The shortest half finds the background's own cluster of a pixel's samples even where
+    someone passing through is there in up to half the frames, in colours near the
+    background's (their spread would widen a median's absolute deviation).
+    """
+    n = samples.shape[0]
+    h = n // 2 + 1
+    ordered = np.sort(samples, axis=0)
+    widths = ordered[h - 1:] - ordered[:n - h + 1]
+    lo = np.take_along_axis(ordered, np.argmin(widths, axis=0)[None], axis=0)[0]
+    width = np.min(widths, axis=0)
+    sd = np.maximum(width / SHORTEST_HALF_TO_SD, np.float32(floor))
+    return np.abs(samples - (lo + 0.5 * width)) <= k * sd
 
 
 def _chroma_intensity(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -457,8 +491,11 @@ class BackgroundModel:
         Parameters
         ----------
         frames : (N, H, W, 3) uint8 ndarray or sequence of (H, W, 3) uint8 ndarrays
-            BGR, N >= 1; each frame is divided by its global gain (its median intensity on a
-            grid over the mean of those medians) before the intensity statistics.
+            BGR, N >= 1; each frame is divided by its global gain (its median ratio to the
+            frames' median image on a grid, over the mean of those ratios) before the
+            intensity statistics. A pixel's
+            samples far from the cluster of most of them (:attr:`BackgroundConfig.fit_outlier_sd`; with
+            ``MIN_ROBUST_FRAMES`` frames or more) are left out of its Gaussians.
 
         Returns
         -------
@@ -478,14 +515,31 @@ class BackgroundModel:
         cfg = self.config
         chroma, intensity = _chroma_intensity(stack)
         s = GAIN_GRID_STEP
-        medians = np.median(intensity[:, ::s, ::s].reshape(len(stack), -1), axis=1)
-        gains = medians / max(float(medians.mean()), 1.0)
+        # each frame's gain: its median ratio to the frames' median image on the grid, which
+        # someone passing through (a minority of each frame's pixels) does not move
+        grid = intensity[:, ::s, ::s]
+        ratios = grid / np.maximum(np.median(grid, axis=0), np.float32(1.0))
+        gains = np.median(ratios.reshape(len(stack), -1), axis=1)
+        gains = gains / max(float(gains.mean()), 1e-6)
         gains = np.clip(np.where(gains > 0, gains, 1.0), *GAIN_LIMITS).astype(np.float32)
         intensity /= gains[:, None, None]
-        self.mean_chroma = chroma.mean(axis=0)
-        self.var_chroma = np.maximum(chroma.var(axis=0), np.float32(cfg.chroma_std_floor**2))
-        self.mean_intensity = np.maximum(intensity.mean(axis=0), np.float32(1.0))
-        self.std_intensity = np.maximum(intensity.std(axis=0), np.float32(cfg.intensity_std_floor))
+        keep = np.ones(intensity.shape, np.float32)
+        if len(stack) >= MIN_ROBUST_FRAMES and np.isfinite(cfg.fit_outlier_sd):
+            # chromaticity only where it means something (as in the tests, not where dark)
+            dark = np.median(intensity, axis=0) < cfg.dark_intensity
+            inlier = _near_mode(intensity, cfg.intensity_std_floor, cfg.fit_outlier_sd) \
+                & (_near_mode(chroma, cfg.chroma_std_floor, cfg.fit_outlier_sd).all(axis=-1) | dark)
+            inlier |= ~inlier.any(axis=0)  # a pixel no sample of which agrees keeps them all
+            keep = inlier.astype(np.float32)
+        n = keep.sum(axis=0)
+        mean_chroma = (chroma * keep[..., None]).sum(axis=0) / n[..., None]
+        var_chroma = ((chroma - mean_chroma) ** 2 * keep[..., None]).sum(axis=0) / n[..., None]
+        mean_intensity = (intensity * keep).sum(axis=0) / n
+        var_intensity = ((intensity - mean_intensity) ** 2 * keep).sum(axis=0) / n
+        self.mean_chroma = mean_chroma
+        self.var_chroma = np.maximum(var_chroma, np.float32(cfg.chroma_std_floor**2))
+        self.mean_intensity = np.maximum(mean_intensity, np.float32(1.0))
+        self.std_intensity = np.maximum(np.sqrt(var_intensity), np.float32(cfg.intensity_std_floor))
         self._refresh()
         return self
 

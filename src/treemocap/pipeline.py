@@ -183,23 +183,24 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     if not job.silhouettes:
         if job.background_frames:
             n = int(job.background_frames)
-            bg_frames = [to_bgr(first, source=f"{job.input} frame 0")]
+            bg_frames = [shrink_to_track(to_bgr(first, source=f"{job.input} frame 0"))]
             for f in frames_iter:
                 if len(bg_frames) >= n:
                     pending = [f]
                     break
-                bg_frames.append(to_bgr(f, source=f"{job.input} frame {len(bg_frames)}"))
+                bg_frames.append(shrink_to_track(to_bgr(f, source=f"{job.input} frame {len(bg_frames)}")))
             else:
                 pending = []
             n_skip = len(bg_frames)
         else:
-            bg_frames = read_background(job.background)
-            for i, b in enumerate(bg_frames):
+            def shrunk(b: np.ndarray, i: int) -> np.ndarray:
                 if b.shape[:2] != (h, w):
                     raise ValueError(f"{job.background}: background frame {i} is {b.shape[1]}x{b.shape[0]}, "
                                      f"input is {w}x{h}")
-        bg = BackgroundModel.from_frames(np.stack([shrink_to_track(to_bgr(b, source=str(job.background)))
-                                                   for b in bg_frames]), config=job.background_model)
+                return shrink_to_track(to_bgr(b, source=str(job.background)))
+
+            bg_frames = read_background(job.background, prepare=shrunk)
+        bg = BackgroundModel.from_frames(np.stack(bg_frames), config=job.background_model)
 
     def segment(frame: np.ndarray, idx: int) -> tuple[np.ndarray, np.ndarray | None]:
         """The frame's silhouette and its unsure background pixels (None for silhouette input)."""

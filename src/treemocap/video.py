@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Protocol
+from typing import Callable, Iterator, Protocol
 
 import cv2
 import numpy as np
@@ -155,16 +155,50 @@ def iter_frames(source: FrameSource, limit: int | None = None) -> Iterator[np.nd
         yield frame
 
 
-def read_background(spec: str | Path, *, limit: int = 200) -> list[np.ndarray]:
-    """Frames of the empty scene: a video, an image or a folder of frames (at most ``limit``)."""
+def read_background(spec: str | Path, *, limit: int = 200,
+                    prepare: Callable[[np.ndarray, int], np.ndarray] | None = None) -> list[np.ndarray]:
+    """Frames of the empty scene: a video, an image or a folder of frames.
+
+    Longer sources give ``limit`` frames spread evenly over the whole of them (every
+    frame is decoded; every second one of those kept is let go each time ``2 * limit`` are
+    held), so a video of the subject moving about can serve as its own background: the
+    model's fit leaves out each pixel's samples far from its median
+    (:attr:`treemocap.background.BackgroundConfig.fit_outlier_sd`).
+
+    Parameters
+    ----------
+    spec : str or Path
+    limit : int
+        Most frames returned, >= 1.
+    prepare : callable, optional
+        ``prepare(frame, index)`` applied to each frame as it is read (a check, a shrink):
+        what is kept and returned.
+
+    Returns
+    -------
+    list of ndarray
+        In order.
+    """
+    if limit < 1:
+        raise ValueError(f"limit must be >= 1, got {limit}")
     src = open_source(spec)
+    kept: list[np.ndarray] = []
+    step = 1
     try:
-        frames = list(iter_frames(src, limit))
+        for i, frame in enumerate(iter_frames(src)):
+            if i % step:
+                continue
+            kept.append(frame if prepare is None else prepare(frame, i))
+            if len(kept) == 2 * limit:
+                kept = kept[::2]
+                step *= 2
     finally:
         src.release()
-    if not frames:
+    if not kept:
         raise ValueError(f"{spec}: background has no frames")
-    return frames
+    if len(kept) > limit:
+        kept = [kept[k] for k in np.linspace(0, len(kept) - 1, limit).round().astype(int)]
+    return kept
 
 
 def to_bgr(frame: np.ndarray, *, source: str = "frame") -> np.ndarray:

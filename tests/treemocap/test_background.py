@@ -68,6 +68,34 @@ def test_foreground_iou(scene):
         assert _iou(mask, person) >= 0.95
 
 
+def test_a_person_passing_through_the_background_frames_leaves_no_ghost(scene):
+    """The person stands in 6 of the 15 "empty" frames, each time somewhere else: each pixel
+    shows the background in most of them, so the fit leaves those samples out."""
+    bg_frames, frames, person, _ = scene
+    _, colours = _person()
+    rng = np.random.default_rng(3)
+    passing = bg_frames.copy()
+    shifts = (-120, -60, 0, 60, 120, 170)
+    for k, dx in zip(range(0, 15, 2), shifts):
+        there = np.roll(person, dx, axis=1)
+        passing[k][there] = np.clip(np.roll(colours, dx, axis=1)[there] + rng.normal(0.0, 8.0, (there.sum(), 3)),
+                                    0, 255).astype(np.uint8)
+    empty = bg_frames[1]
+    robust = bg.BackgroundModel.from_frames(passing)
+    for frame in frames:
+        assert _iou(robust.apply(frame), person) >= 0.95
+    assert robust.apply(empty).mean() < 0.002
+    # every sample kept: the person's place in the frames with them is a ghost
+    plain = bg.BackgroundModel.from_frames(passing, config=bg.BackgroundConfig(fit_outlier_sd=np.inf))
+    assert min(_iou(plain.apply(frame), person) for frame in frames) < 0.9
+    # on frames of the empty scene the fit is the plain one within the noise
+    clean = bg.BackgroundModel.from_frames(bg_frames)
+    every = bg.BackgroundModel.from_frames(bg_frames, config=bg.BackgroundConfig(fit_outlier_sd=np.inf))
+    off = np.abs(clean.mean_intensity / every.mean_intensity - 1.0)
+    assert np.percentile(off, 99.9) < 0.02 and off.max() < 0.05
+    assert np.median(clean.std_intensity / every.std_intensity) > 0.95
+
+
 def test_gain_follows_flicker(scene):
     bg_frames, _, _, base = scene
     model = bg.BackgroundModel.from_frames(list(bg_frames))
@@ -249,3 +277,27 @@ def test_a_dark_patch_of_the_backgrounds_hue_is_unsure():
     assert mask[legs].mean() < 0.05
     assert unsure[legs].mean() > 0.95
     assert unsure[~legs].mean() < 0.01
+
+
+def test_a_walk_across_the_view_is_its_own_background(tmp_path, tiny_mocap):
+    """A rendered walk across the view (each pixel shows the person, or their shadow, in at
+    most 40% of the frames), its own frames taken as the background's: the person is left
+    out of the fit, and the masks are about those of the empty scene's frames."""
+    from treemocap.pipeline import shrink_to_track
+    from treemocap.synth import SynthConfig, synthesize
+    from treemocap.video import read_background
+
+    walk = synthesize(tmp_path / "walk", clip="07_01", mocap_directory=tiny_mocap,
+                      config=SynthConfig(width=320, height=240, body="W06", frames=(0, 60), seed=3,
+                                         background_frames=8, yaw_deg=90.0, offset=(-1.0, 0.0)))
+    truth = np.stack([cv2.imread(str(p), 0) > 127 for p in sorted((walk.path / "masks").iterdir())])
+    assert truth.mean(axis=0).max() < 0.4
+    own = np.stack(read_background(walk.video, prepare=lambda f, i: shrink_to_track(f)))
+    empty = np.stack(read_background(walk.background))
+
+    def iou(model: bg.BackgroundModel) -> float:
+        return float(np.mean([_iou(model.segment(f)[0], t) for f, t in zip(own, truth)]))
+
+    clean = iou(bg.BackgroundModel.from_frames(empty))
+    assert iou(bg.BackgroundModel.from_frames(own)) > clean - 0.06
+    assert iou(bg.BackgroundModel.from_frames(own, config=bg.BackgroundConfig(fit_outlier_sd=np.inf))) < 0.6 * clean

@@ -6,9 +6,9 @@ Model
 -----
 Each pixel keeps a Gaussian (diagonal covariance) of its chromaticity ``(r, g) = (R, G) / I``,
 ``I = R + G + B``, and a Gaussian of its intensity ``I`` (0..765), learnt from frames of the
-empty scene after dividing each by its global gain (see below); a pixel's samples far from
-the cluster of most of them (someone passing through those frames) are left out. A pixel
-of a new frame is
+empty scene after dividing each by its global gain (see below); for frames that may show
+the subject, a pixel's samples far from the cluster of most of them can be left out
+(:attr:`BackgroundConfig.fit_outlier_sd`). A pixel of a new frame is
 foreground when
 
 * its chromaticity is further than :attr:`BackgroundConfig.chroma_threshold` in Mahalanobis
@@ -59,6 +59,7 @@ akimbo and the torso, stay.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -76,6 +77,8 @@ GAIN_MIN_SAMPLES = 32
 WHITE_BALANCE_MIN = 0.02
 #: The shortest interval holding half of a Gaussian's samples, in standard deviations.
 SHORTEST_HALF_TO_SD = 1.349
+#: :attr:`BackgroundConfig.fit_outlier_sd` for background frames that may show the subject.
+ROBUST_OUTLIER_SD = 6.0
 #: Fewer background frames than this are fitted without leaving samples out (a median of
 #: one or two frames tells nothing of which is the odd one).
 MIN_ROBUST_FRAMES = 3
@@ -137,10 +140,12 @@ class BackgroundConfig:
         In :meth:`BackgroundModel.fit`, a pixel's samples further than this many robust
         standard deviations (from the shortest interval holding half of them, at least the
         floors above) from that interval's middle, in intensity or in chromaticity, are left
-        out of its Gaussians: a person passing through the frames of the "empty" scene (a
-        video of the subject moving about, given as its own background) leaves no trace
-        where the pixel shows the background in more than half of them. ``inf`` keeps
-        every sample.
+        out of its Gaussians. ``inf`` (default, the paper's fit) keeps every sample: a
+        recording of the empty scene whose pixels flicker between states (leaves, a screen,
+        a codec's ringing) keeps them all in the background. :data:`ROBUST_OUTLIER_SD` is
+        for frames that may show the subject (the first frames of a video, or a video of the
+        subject moving about given as its own background): someone passing through leaves
+        no trace where a pixel shows the background in more than half of them.
     """
 
     chroma_threshold: float = 5.0
@@ -162,7 +167,7 @@ class BackgroundConfig:
     texture_diff: float = 4.0
     texture_radius: int = 2
     texture_snr: float = 3.0
-    fit_outlier_sd: float = 6.0
+    fit_outlier_sd: float = math.inf
 
     def __post_init__(self) -> None:
         for name in ("chroma_threshold", "intensity_threshold", "chroma_std_floor", "intensity_std_floor",

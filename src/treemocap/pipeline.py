@@ -12,7 +12,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from .background import BackgroundConfig, BackgroundModel
+from .background import ROBUST_OUTLIER_SD, BackgroundConfig, BackgroundModel
 from .body import BodyModel, get_body, select_body
 from .camera import Camera, default_camera
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
@@ -114,6 +114,14 @@ def shrink_to_track(frame: np.ndarray) -> np.ndarray:
     return cv2.resize(frame, TRACK_RESOLUTION, interpolation=cv2.INTER_AREA)
 
 
+def _same_file(a: str | None, b: str | None) -> bool:
+    """Whether two inputs name the same existing file or folder."""
+    try:
+        return a is not None and b is not None and Path(a).exists() and Path(a).samefile(b)
+    except OSError:
+        return False
+
+
 def _mask_of(frame: np.ndarray) -> np.ndarray:
     m = frame if frame.ndim == 2 else frame.max(axis=2)
     return cv2.resize((m > 0).astype(np.uint8) * 255, TRACK_RESOLUTION, interpolation=cv2.INTER_AREA) > 127
@@ -200,7 +208,11 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                 return shrink_to_track(to_bgr(b, source=str(job.background)))
 
             bg_frames = read_background(job.background, prepare=shrunk)
-        bg = BackgroundModel.from_frames(np.stack(bg_frames), config=job.background_model)
+        config = job.background_model
+        if job.background_frames or _same_file(job.background, job.input):
+            # frames that may show the subject: the background is the cluster of most samples
+            config = dataclasses.replace(config, fit_outlier_sd=min(config.fit_outlier_sd, ROBUST_OUTLIER_SD))
+        bg = BackgroundModel.from_frames(np.stack(bg_frames), config=config)
 
     def segment(frame: np.ndarray, idx: int) -> tuple[np.ndarray, np.ndarray | None]:
         """The frame's silhouette and its unsure background pixels (None for silhouette input)."""

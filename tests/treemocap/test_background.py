@@ -81,16 +81,17 @@ def test_a_person_passing_through_the_background_frames_leaves_no_ghost(scene):
         passing[k][there] = np.clip(np.roll(colours, dx, axis=1)[there] + rng.normal(0.0, 8.0, (there.sum(), 3)),
                                     0, 255).astype(np.uint8)
     empty = bg_frames[1]
-    robust = bg.BackgroundModel.from_frames(passing)
+    robust_fit = bg.BackgroundConfig(fit_outlier_sd=bg.ROBUST_OUTLIER_SD)
+    robust = bg.BackgroundModel.from_frames(passing, config=robust_fit)
     for frame in frames:
         assert _iou(robust.apply(frame), person) >= 0.95
     assert robust.apply(empty).mean() < 0.002
-    # every sample kept: the person's place in the frames with them is a ghost
-    plain = bg.BackgroundModel.from_frames(passing, config=bg.BackgroundConfig(fit_outlier_sd=np.inf))
+    # every sample kept (the default): the person's place in the frames with them is a ghost
+    plain = bg.BackgroundModel.from_frames(passing)
     assert min(_iou(plain.apply(frame), person) for frame in frames) < 0.9
     # on frames of the empty scene the fit is the plain one within the noise
-    clean = bg.BackgroundModel.from_frames(bg_frames)
-    every = bg.BackgroundModel.from_frames(bg_frames, config=bg.BackgroundConfig(fit_outlier_sd=np.inf))
+    clean = bg.BackgroundModel.from_frames(bg_frames, config=robust_fit)
+    every = bg.BackgroundModel.from_frames(bg_frames)
     off = np.abs(clean.mean_intensity / every.mean_intensity - 1.0)
     assert np.percentile(off, 99.9) < 0.02 and off.max() < 0.05
     assert np.median(clean.std_intensity / every.std_intensity) > 0.95
@@ -299,5 +300,6 @@ def test_a_walk_across_the_view_is_its_own_background(tmp_path, tiny_mocap):
         return float(np.mean([_iou(model.segment(f)[0], t) for f, t in zip(own, truth)]))
 
     clean = iou(bg.BackgroundModel.from_frames(empty))
-    assert iou(bg.BackgroundModel.from_frames(own)) > clean - 0.06
-    assert iou(bg.BackgroundModel.from_frames(own, config=bg.BackgroundConfig(fit_outlier_sd=np.inf))) < 0.6 * clean
+    robust = bg.BackgroundConfig(fit_outlier_sd=bg.ROBUST_OUTLIER_SD)
+    assert iou(bg.BackgroundModel.from_frames(own, config=robust)) > clean - 0.06
+    assert iou(bg.BackgroundModel.from_frames(own)) < 0.6 * clean

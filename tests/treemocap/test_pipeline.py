@@ -16,3 +16,14 @@ def test_shrink_to_track_is_the_area_average(size):
     assert diff.max() <= 8 and diff.mean() < 1.0  # whole factors first: the same average up to rounding
     if size[0] % 320 == 0 and size[1] % 240 == 0:
         assert np.array_equal(got, want)
+
+
+def test_same_file_names_one_input_however_spelt(tmp_path):
+    from treemocap.pipeline import _same_file
+
+    video = tmp_path / "walk.mp4"
+    video.write_bytes(b"")
+    (tmp_path / "sub").mkdir()
+    assert _same_file(str(video), str(tmp_path / "sub" / ".." / "walk.mp4"))
+    assert not _same_file(str(video), str(tmp_path / "other.mp4"))
+    assert not _same_file(None, str(video)) and not _same_file("camera:0", "camera:0")

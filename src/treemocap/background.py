@@ -498,9 +498,9 @@ class BackgroundModel:
         frames : (N, H, W, 3) uint8 ndarray or sequence of (H, W, 3) uint8 ndarrays
             BGR, N >= 1; each frame is divided by its global gain (its median ratio to the
             frames' median image on a grid, over the mean of those ratios) before the
-            intensity statistics. A pixel's
-            samples far from the cluster of most of them (:attr:`BackgroundConfig.fit_outlier_sd`; with
-            ``MIN_ROBUST_FRAMES`` frames or more) are left out of its Gaussians.
+            intensity statistics. With :attr:`BackgroundConfig.fit_outlier_sd` finite and
+            ``MIN_ROBUST_FRAMES`` frames or more, a pixel's samples far from the cluster of
+            most of them are left out of its Gaussians.
 
         Returns
         -------
@@ -530,7 +530,7 @@ class BackgroundModel:
         intensity /= gains[:, None, None]
         keep = np.ones(intensity.shape, np.float32)
         if len(stack) >= MIN_ROBUST_FRAMES and np.isfinite(cfg.fit_outlier_sd):
-            # chromaticity only where it means something (as in the tests, not where dark)
+            # chromaticity only where it means something (as in the tests: not where dark)
             dark = np.median(intensity, axis=0) < cfg.dark_intensity
             inlier = _near_mode(intensity, cfg.intensity_std_floor, cfg.fit_outlier_sd) \
                 & (_near_mode(chroma, cfg.chroma_std_floor, cfg.fit_outlier_sd).all(axis=-1) | dark)

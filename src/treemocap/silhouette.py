@@ -875,7 +875,7 @@ def frame_weights(
 
 #: A batch at one offset of at least this share of a Runs' silhouettes reads the runs'
 #: table positions (:meth:`Runs.flat_positions`, kept): the top level, scored whole every
-#: frame, in half the time. Smaller batches (a few children at the finer levels, whose
+#: frame, in about 70% of the time. Smaller batches (a few children at the finer levels, whose
 #: tables would take 140 MB) work them out as they go.
 FLAT_BATCH_SHARE = 0.25
 

@@ -513,8 +513,6 @@ class Tracker:
         near the camera and mostly beyond the picture's side, whose lowest pixel is a hip or
         a hand, reads as standing 10 m away.
         """
-        if TALLEST_REACH is None:
-            return True
         reach = TALLEST_REACH * math.exp(self._log_scale) * self._body.height_m
         v = self.cam.project(ground + np.array([0.0, reach, 0.0]))[1]
         return not np.isfinite(v) or top >= v

@@ -161,9 +161,9 @@ def read_background(spec: str | Path, *, limit: int = 200,
 
     Longer sources give ``limit`` frames spread evenly over the whole of them (every
     frame is decoded; every second one of those kept is let go each time ``2 * limit`` are
-    held), so a video of the subject moving about can serve as its own background: the
-    model's fit leaves out each pixel's samples far from its median
-    (:attr:`treemocap.background.BackgroundConfig.fit_outlier_sd`).
+    held), so a video of the subject moving about can serve as its own background (the
+    model's fit then keeps each pixel's cluster of most samples:
+    :attr:`treemocap.background.BackgroundConfig.fit_outlier_sd`).
 
     Parameters
     ----------

@@ -657,7 +657,7 @@ def test_a_lowest_pixel_nobody_standing_there_could_reach_from_is_no_foot(small_
         return float(cam.world_to_camera(G)[2])
 
     assert depth() < 7.0
-    monkeypatch.setattr(tracker, "TALLEST_REACH", None)
+    monkeypatch.setattr(tracker, "TALLEST_REACH", 100.0)  # anyone could stand there
     assert depth() > 8.0
 
 

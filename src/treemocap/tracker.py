@@ -461,7 +461,7 @@ class Tracker:
             # top looks like a head too (the pose may not have followed a hand raised over it)
             head = head_on_top(mask, (self._z0 if self._depth is None else self._depth) / self.cam.fx)
             if self._depth is None:  # a fresh track: the subject standing upright, or a hand raised over the head
-                top = math.exp(self._log_scale) * self._body.height_m * (1.0 if head else RAISED_HAND_REACH)
+                top = self._standing_height * (1.0 if head else RAISED_HAND_REACH)
             elif not head:
                 top = None
             if top is not None and abs(top - self.cam.center[1]) < TOP_RANGE_RISE_M:
@@ -504,6 +504,11 @@ class Tracker:
         self._depth = float(self.cam.world_to_camera(G)[2])
         return G, self._depth / self._z0
 
+    @property
+    def _standing_height(self) -> float:
+        """The subject's standing height, metres: the body model's at the subject's scale."""
+        return math.exp(self._log_scale) * self._body.height_m
+
     def _could_stand_at(self, ground: np.ndarray, top: int) -> bool:
         """Whether a subject standing on ``ground`` (the lowest pixel's ground point) could
         reach up to silhouette row ``top``: ``TALLEST_REACH`` of the body's height at the
@@ -513,7 +518,7 @@ class Tracker:
         near the camera and mostly beyond the picture's side, whose lowest pixel is a hip or
         a hand, reads as standing 10 m away.
         """
-        reach = TALLEST_REACH * math.exp(self._log_scale) * self._body.height_m
+        reach = TALLEST_REACH * self._standing_height
         v = self.cam.project(ground + np.array([0.0, reach, 0.0]))[1]
         return not np.isfinite(v) or top >= v
 

@@ -259,3 +259,27 @@ def test_feet_out_of_the_picture_warns_that_the_size_is_assumed(scene, tmp_path,
     assert res.exit_code == 0, res.output
     assert sum(json.loads(l)["joints_3d"] is not None for l in out.read_text().splitlines()) > 0
     assert "--subject height" in caplog.text
+
+
+@pytest.mark.parametrize("source", ["empty", "input", "first"])
+def test_background_frames_that_may_show_the_subject_get_the_robust_fit(scene, tmp_path, tiny_mocap, monkeypatch,
+                                                                        source):
+    import math
+
+    from treemocap import background
+
+    seen = []
+    real = background.BackgroundModel.from_frames
+
+    def spy(frames, *, config=background.BackgroundConfig()):
+        seen.append(config.fit_outlier_sd)
+        return real(frames, config=config)
+
+    monkeypatch.setattr(background.BackgroundModel, "from_frames", staticmethod(spy))
+    bg = {"empty": ["--background", str(scene.background)], "input": ["--background", str(scene.video)],
+          "first": ["--background-frames", "5"]}[source]
+    res = runner.invoke(app, ["track", str(scene.video), *bg, "--camera", str(scene.path / "camera.json"),
+                              "--body", "M04", "--out", str(tmp_path / "p.jsonl"), "--mocap", str(tiny_mocap),
+                              "--max-frames", "8"])
+    assert res.exit_code == 0, res.output
+    assert seen == [math.inf if source == "empty" else background.ROBUST_OUTLIER_SD]

@@ -253,7 +253,8 @@ def tree_info(
 def track(
     input: str = typer.Argument(..., help="Video file, folder of numbered frames, or camera:N."),
     out: Path = typer.Option(..., "--out", help="POSES.jsonl to write."),
-    background: Optional[str] = typer.Option(None, "--background", help="Video, image or folder of the empty scene."),
+    background: Optional[str] = typer.Option(None, "--background", help="Video, image or folder of the empty scene; "
+                                             "or INPUT itself where the subject crosses the view."),
     background_frames: Optional[int] = typer.Option(None, "--background-frames", help="Use the first N frames of INPUT as background."),
     camera: Optional[Path] = typer.Option(None, "--camera", help="camera.json (default: a 60-degree webcam 1 m high, 3 m away)."),
     subject: Optional[str] = typer.Option(None, "--subject", help="height=1.72,chest=0.92,weight=65 or auto."),

@@ -964,10 +964,9 @@ def distances(
     if shifts.shape[0] == 1 and FLAT_BATCH_SHARE * len(runs) <= idx.size:
         # one offset for a large batch: the runs' kept table positions, the table shifted once
         lw = _level_of(weights, level, runs)
+        _check_offset_bound(shifts, lw)
         dx, dy = (int(v) for v in shifts[0])
         m = lw.max_offset
-        if max(abs(dx), abs(dy)) > m:
-            raise ValueError(f"offsets must be at most {m} pixels, got {max(abs(dx), abs(dy))}")
         stride = lw.prefix.shape[1]
         flat_start, flat_end = runs.flat_positions(stride)
         out = np.empty((idx.size, 1), np.float32)
@@ -975,6 +974,11 @@ def distances(
                         runs.offsets, flat_start, flat_end, idx, out[:, 0])
         return out
     return distances_each(weights, level, runs, idx, np.broadcast_to(shifts, (idx.size,) + shifts.shape))
+
+
+def _check_offset_bound(shifts: np.ndarray, lw: LevelWeights) -> None:
+    if shifts.size and np.abs(shifts).max() > lw.max_offset:
+        raise ValueError(f"offsets must be at most {lw.max_offset} pixels, got {np.abs(shifts).max()}")
 
 
 def _level_of(weights: FrameWeights | LevelWeights, level: int | None, runs: Runs) -> LevelWeights:
@@ -1010,8 +1014,7 @@ def distances_each(
             or not np.issubdtype(shifts.dtype, np.integer):
         raise ValueError(f"offsets must be a ({idx.size}, K, 2) integer array of (dx, dy), "
                          f"got {shifts.dtype} {shifts.shape}")
-    if shifts.size and np.abs(shifts).max() > lw.max_offset:
-        raise ValueError(f"offsets must be at most {lw.max_offset} pixels, got {np.abs(shifts).max()}")
+    _check_offset_bound(shifts, lw)
     shifts = np.ascontiguousarray(shifts, dtype=np.int64)
     out = np.empty(shifts.shape[:2], np.float32)
     _distances(
@@ -1049,9 +1052,8 @@ def mask_distances(weights: FrameWeights | LevelWeights, level: int | None, mask
     if masks.ndim != 3 or masks.shape[1:] != lw.shape or masks.dtype != bool:
         raise ValueError(f"masks must be a (N, {lw.shape[0]}, {lw.shape[1]}) bool array, got {masks.dtype} {masks.shape}")
     dx, dy = (int(v) for v in offset)
+    _check_offset_bound(np.array([dx, dy]), lw)
     m = lw.max_offset
-    if max(abs(dx), abs(dy)) > m:
-        raise ValueError(f"offsets must be at most {m} pixels, got {offset}")
     h, w = lw.shape
     # the padded per-pixel cost W (1 - 2 S) is the prefix table's row differences
     cost = np.diff(lw.prefix, axis=1)[m + dy:m + dy + h, m + dx:m + dx + w]

@@ -148,6 +148,8 @@ class BenchScene:
         Frames without the person (forced loss, for the recovery time).
     seed : int
         Colours, background photograph, noise.
+    loose : float
+        Loose clothes, metres off the body (``SynthConfig.loose``).
     tracked_body : str
         Body model whose tree tracks the scene.
     size : (int, int)
@@ -165,6 +167,7 @@ class BenchScene:
     offset: tuple[float, float] = (0.0, 0.0)
     hide: tuple[int, int] | None = None
     seed: int = 0
+    loose: float = 0.0
     tracked_body: str = TRACKED_BODY
     size: tuple[int, int] = SUITE_SIZE
     about: str = ""
@@ -182,8 +185,9 @@ class BenchScene:
 
 #: The suite: the paper's motions (arm swing, pointing, golf towards the camera, turning
 #: around), the game's (walking sideways, crouching, both-arm raises), a long mixed
-#: sequence with a forced loss, three more held-out clips, and three held-out clips of a
-#: subject on the move: entering at the picture's side, walking away, running across.
+#: sequence with a forced loss, three more held-out clips, three held-out clips of a
+#: subject on the move (entering at the picture's side, walking away, running across), and
+#: the gestures in loose clothes.
 SCENES: tuple[BenchScene, ...] = (
     BenchScene("arm_swing", motion="arm_swing", body="W06", seed=1, about="right arm swinging (Figure 4's motion)"),
     BenchScene("point_right", motion="point_right", body="M08", seed=2, about="pointing with the right arm"),
@@ -208,6 +212,8 @@ SCENES: tuple[BenchScene, ...] = (
                about="a slow walk away from the camera, the back turned to it"),
     BenchScene("run_across", clip="09_05", body="M05", yaw=90.0, offset=(-2.0, 0.0), seed=14,
                about="a run entering at the picture's side and across it"),
+    BenchScene("loose_clothes", motion="mixed", body="W03", frames=(0, 300), loose=0.04, seed=15,
+               about="the first 10 s of the game's gestures in loose clothes (shirt and trousers 4 cm off the body)"),
 )
 
 #: Two short scenes for ``quick`` (scripted, so any mocap folder will do).
@@ -464,7 +470,7 @@ def prepare_scene(spec: BenchScene | Fig4Run, folder: str | Path, *, mocap_dir: 
     else:
         cfg = SynthConfig(width=spec.size[0], height=spec.size[1], fps=FPS, body=spec.body,
                           camera=BASE_CAMERA.scaled(*spec.size), frames=spec.frames, hide=spec.hide,
-                          seed=spec.seed, yaw_deg=spec.yaw, offset=spec.offset)
+                          seed=spec.seed, yaw_deg=spec.yaw, offset=spec.offset, loose=spec.loose)
         source = {"clip": spec.clip} if spec.clip else {"motion": spec.motion}
         scene = synthesize(folder, **source, config=cfg, mocap_directory=mocap_dir, progress=progress)
     stamp_path.write_text(json.dumps(want, indent=1))

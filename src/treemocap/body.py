@@ -38,7 +38,7 @@ from __future__ import annotations
 import csv
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -569,6 +569,46 @@ def get_body(id: str) -> BodyModel:
             return b
     ids = ", ".join(b.id for b in load_bodies())
     raise ValueError(f"unknown body id {id!r}; valid ids: {ids}")
+
+
+def loosened(body: BodyModel, thickness_m: float, parts: tuple[str, ...]) -> BodyModel:
+    """``body`` in loose clothes: the surface of ``parts`` moved ``thickness_m`` out, across each part.
+
+    A first-order garment (a baggy shirt or trousers): each vertex moves along its normal
+    less the part of it along the part's long axis (its largest spread in the standing
+    pose), so the silhouette of those parts widens by about the thickness on each side
+    while their ends, the body's height, the soles and every joint stay.
+
+    Parameters
+    ----------
+    body : BodyModel
+    thickness_m : float
+        Metres, >= 0.
+    parts : tuple of str
+        Names from :data:`PARTS`.
+
+    Returns
+    -------
+    BodyModel
+        Same id, sizes and skeleton; the weight is the unclothed body's.
+    """
+    if not (math.isfinite(thickness_m) and thickness_m >= 0):
+        raise ValueError(f"thickness_m must be a finite number >= 0, got {thickness_m}")
+    unknown = sorted(set(parts) - set(PARTS))
+    if unknown:
+        raise ValueError(f"unknown body parts {unknown}; valid: {', '.join(PARTS)}")
+    # in the standing pose (world axes), then back to each vertex's skeleton point frame
+    pos, rot = forward_kinematics(body.skeleton, neutral_pose()[None])
+    rot = rot[0, body.vertex_joint]
+    rest = np.einsum("vab,vb->va", rot, body.vertices_local.astype(np.float64)) + pos[0, body.vertex_joint]
+    normals = np.einsum("vab,vb->va", rot, body.normals_local.astype(np.float64))
+    move = np.zeros_like(rest)
+    for part in parts:
+        idx = np.unique(body.triangles[body.triangle_part == 1 + PARTS.index(part)])
+        axis = np.linalg.svd(rest[idx] - rest[idx].mean(axis=0), full_matrices=False)[2][0]
+        move[idx] = normals[idx] - (normals[idx] @ axis)[:, None] * axis
+    local = body.vertices_local + thickness_m * np.einsum("vba,vb->va", rot, move)
+    return replace(body, vertices_local=local.astype(np.float32))
 
 
 def select_body(*, height: float | None = None, chest: float | None = None,

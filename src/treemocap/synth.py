@@ -118,6 +118,9 @@ GARMENTS = {
     "l_thigh": "trousers", "l_shin": "trousers", "l_foot": "shoes",
     "r_thigh": "trousers", "r_shin": "trousers", "r_foot": "shoes",
 }
+#: Parts that loose clothes (:attr:`SynthConfig.loose`) widen, and the most they may add, m.
+LOOSE_PARTS = tuple(p for p, g in GARMENTS.items() if g in ("shirt", "trousers"))
+MAX_LOOSE_M = 0.15
 
 #: Shadow-casting segments of the skeleton: (point, point, half-width m for a 1.70 m body).
 _SHADOW_SEGMENTS = (
@@ -174,6 +177,9 @@ class SynthConfig:
         Largest relative gain change of the global illumination (0.04 = +-4 %).
     background_frames : int
         Number of frames in ``background.mp4``.
+    loose : float
+        Thickness of loose clothes over the shirt and trousers parts, metres
+        (:func:`treemocap.body.loosened`): the silhouette widens, the joints stay.
     """
 
     width: int = 640
@@ -191,6 +197,7 @@ class SynthConfig:
     noise: float = 3.0
     flicker: float = 0.04
     background_frames: int = 30
+    loose: float = 0.0
 
     def __post_init__(self) -> None:
         if int(self.width) < 16 or int(self.height) < 16:
@@ -207,6 +214,8 @@ class SynthConfig:
             raise ValueError(f"flicker must be in [0, 0.5), got {self.flicker}")
         if self.background_frames < 1:
             raise ValueError(f"background_frames must be >= 1, got {self.background_frames}")
+        if not (0 <= self.loose <= MAX_LOOSE_M):
+            raise ValueError(f"loose must be in [0, {MAX_LOOSE_M}] m, got {self.loose}")
         if len(self.offset) != 2 or not all(math.isfinite(v) for v in self.offset):
             raise ValueError(f"offset must be two finite numbers (x, z), got {self.offset}")
 
@@ -682,6 +691,8 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
     background = load_background(bg_name, cfg.width, cfg.height).astype(np.float32)
     body_id = cfg.body if cfg.body is not None else DEFAULT_BODY
     body = body_mod.get_body(body_id)
+    if cfg.loose > 0:
+        body = body_mod.loosened(body, cfg.loose, LOOSE_PARTS)
     skel = body.skeleton
     cam = cfg.camera if cfg.camera is not None else default_camera(cfg.width, cfg.height)
     if (cam.width, cam.height) != (cfg.width, cfg.height):

@@ -164,6 +164,14 @@ ARM_LIBRARY_GAIN = 0.2
 #: A cast shadow on the floor reaches at most this far behind the subject's ground point, m;
 #: unsure pixels (:meth:`Tracker.process_mask`) over nearer floor are taken as background.
 SHADOW_REACH_M = 1.0
+#: Girth (:meth:`Tracker._measure_girth`): the silhouette's outline lies on average this many
+#: canonical 320x240 pixels outside the chosen pose's, the median over the first GIRTH_FRAMES
+#: frames that show the whole subject (then fixed, as the size is); the observed silhouette is
+#: thinned (or widened) sideways by it, at most GIRTH_MAX_PX.
+GIRTH_FRAMES = 30
+GIRTH_MAX_PX = 4
+_SIDEWAYS = {r: np.ones((1, 2 * r + 1), np.uint8) for r in range(1, GIRTH_MAX_PX + 1)}
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 _SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right_shoulder")]
 #: Depth from size (feet cut off): factors of the last depth tried, the posterior's poses
 #: scored, and the offset search radius (middle-level pixels).
@@ -234,6 +242,10 @@ class TrackerConfig:
         Measure the subject's size relative to the body model from silhouette heights over
         the first frames (:class:`HeightGauge`) and scale the warp and the reported joints
         by it (a model of another size still fits).
+    adapt_girth : bool
+        Measure how much wider the silhouette is than the model's over the first frames
+        (loose clothes, a fuller body) and thin it sideways by that before matching
+        (:meth:`Tracker._measure_girth`).
     refine_top : int
         Top-level nodes (best at zero offset) that get the top level's offset search.
     min_area : float
@@ -266,6 +278,7 @@ class TrackerConfig:
     offset_radius: tuple[int, int, int] = (2, 1, 1)
     min_area: float = 0.004
     adapt_scale: bool = True
+    adapt_girth: bool = True
     refine_top: int = 96
     refine_limbs: int = 12
     unsure_weight: float = DEFAULT_UNSURE_WEIGHT
@@ -386,6 +399,11 @@ class Tracker:
         self._occluded_bits = 0
         box = runs_bbox(tree.levels[2].runs)
         self._node_tops = np.stack([box[:, 0], 0.5 * (box[:, 1] + box[:, 3])], axis=1)  # (N, 2) row, column
+        bottom = tree.levels[2].runs
+        self._node_area = np.add.reduceat((bottom.end - bottom.start).astype(np.int64), bottom.offsets[:-1])
+        self._girth_samples: list[float] = []  # outline offsets of the first whole frames, px
+        self._girth_px = 0  # sideways thinning of the observed silhouette (< 0: widening), px
+        self._girth_frame = -1  # the frame of the last reading
         self._top_height: float | None = None  # top of the last pose above the ground, m
         # poses whose top is the head (hands below it), which moves slowly enough to range on
         hj = tree.joints[:, :, 1]
@@ -604,7 +622,7 @@ class Tracker:
         below = np.logical_or.reduce(below) if below else None
         scores = []
         for G, k in places:
-            canon = self.canonical_mask(mask, G, k)
+            canon = sideways(self.canonical_mask(mask, G, k), self._girth_px)
             if below is not None:
                 canon &= ~below
             lw = level_weights(pyramid(canon)[level], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1,
@@ -789,6 +807,15 @@ class Tracker:
         return res
 
     @property
+    def girth_px(self) -> int:
+        """Pixels (canonical 320x240) the observed silhouette is thinned by on each side before matching.
+
+        Negative: widened. 0 until measured (:meth:`_measure_girth`), and with
+        :attr:`TrackerConfig.adapt_girth` off.
+        """
+        return self._girth_px
+
+    @property
     def size_measured(self) -> bool:
         """Whether a silhouette has shown the subject's height (head and feet in the picture)."""
         return bool(self._seen_heights)
@@ -802,7 +829,8 @@ class Tracker:
     def _track(self, res: FrameResult, mask: np.ndarray, unsure: np.ndarray | None, G: np.ndarray, k: float
                ) -> FrameResult:
         scale = math.exp(self._log_scale)
-        canon = self.canonical_mask(mask, G, k / scale)
+        observed = self.canonical_mask(mask, G, k / scale)
+        canon = sideways(observed, self._girth_px)
         if unsure is not None:
             unsure = self.canonical_mask(self._above_shadows(unsure, G), G, k / scale)
         fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset, unsure=unsure,
@@ -823,6 +851,10 @@ class Tracker:
         off = found[2][1][j]
         d_best = float(found["d2"][j])
         pose_i = int(self.tree.levels[2].rep[node])
+        if cfg.adapt_girth and len(self._girth_samples) < GIRTH_FRAMES and self._girth_frame != self._frame \
+                and not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()):
+            self._girth_frame = self._frame  # a fresh track's first frame is tracked twice
+            self._measure_girth(observed, node)
         # the chosen pose's own lowest point refines the depth of the reported root
         rot, _ = self._view_rotation(G)
         contact = self.tree.contact[pose_i].astype(np.float64) - self.tree.poses[pose_i, :3]
@@ -849,6 +881,25 @@ class Tracker:
         mean = (w[:, None, None] * f).sum(0)
         res.spread_m = float(np.sqrt((w * ((f - mean) ** 2).sum(-1).mean(-1)).sum()))
         return res
+
+    def _measure_girth(self, observed: np.ndarray, node: int) -> None:
+        """Take one frame's girth reading: how far the silhouette's outline lies outside the pose's.
+
+        The canonical silhouette ``observed`` (240, 320) of a frame that shows the whole
+        subject, against bottom-level ``node``'s: their area difference over the outline's
+        length, in pixels (a subject in loose clothes, or fuller than the model, reads
+        positive). Areas barely depend on where the limbs are, so a pose that is off does
+        not move it much. The median of the first :data:`GIRTH_FRAMES` readings sets
+        :attr:`girth_px` for the rest of the session.
+        """
+        outline = int((observed & ~cv2.erode(observed.astype(np.uint8), _CROSS).astype(bool)).sum())
+        if outline == 0:
+            return
+        self._girth_samples.append((int(observed.sum()) - int(self._node_area[node])) / outline)
+        if len(self._girth_samples) == GIRTH_FRAMES:
+            g = float(np.median(self._girth_samples))
+            self._girth_px = int(math.copysign(min(round(abs(g)), GIRTH_MAX_PX), g))
+            log.info("silhouette outline %.1f px outside the model's: thinned by %d px", g, self._girth_px)
 
     def _measure_scale(self, mask: np.ndarray) -> None:
         """Measure the subject's size relative to the model from silhouette heights.
@@ -1450,6 +1501,20 @@ def head_on_top(mask: np.ndarray, metres_per_px: float) -> bool:
     span = (on[-1] - on[0] + 1) * metres_per_px
     offset = abs(0.5 * (on[0] + on[-1]) - median_column(mask)) * metres_per_px
     return bool(span > HAND_SPAN_M or offset <= HEAD_OFFSET_M)
+
+
+def sideways(mask: np.ndarray, px: int) -> np.ndarray:
+    """``mask`` (H, W) bool thinned by ``px`` pixels on the left and right of every run (widened if negative).
+
+    Sideways only: clothes widen the limbs and the body but leave the soles, which place
+    the subject, where they are; a raised arm keeps its thickness, less its tip.
+    """
+    if px == 0:
+        return mask
+    if abs(px) > GIRTH_MAX_PX:
+        raise ValueError(f"px must be within +-{GIRTH_MAX_PX}, got {px}")
+    op = cv2.erode if px > 0 else cv2.dilate
+    return op(mask.astype(np.uint8), _SIDEWAYS[abs(px)]).astype(bool)
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from treemocap import body
-from treemocap.body import (PART_JOINTS, PARTS, get_body, load_bodies, neutral_pose,
+from treemocap.body import (PART_JOINTS, PARTS, get_body, load_bodies, loosened, neutral_pose,
                             posed_vertices, select_body)
 from treemocap.skeleton import INDEX, N_ROT, angle_slice, forward_kinematics
 
@@ -110,6 +110,25 @@ def test_part_joints_move_their_part():
         in_part = np.zeros(b.n_vertices, bool)
         in_part[b.triangles[b.triangle_part == label].ravel()] = True
         assert moved[in_part].any(), part
+
+
+def test_loose_clothes_widen_their_parts_and_keep_the_joints():
+    b = get_body("W06")
+    loose = loosened(b, 0.03, ("torso", "l_thigh", "r_thigh"))
+    assert loose.skeleton is b.skeleton and loose.id == b.id
+    v, lv = standing(b), standing(loose)
+    labels = b.triangle_part
+    for part, moved in (("torso", True), ("l_thigh", True), ("head", False), ("l_foot", False)):
+        idx = np.unique(b.triangles[labels == 1 + PARTS.index(part)])
+        width = np.ptp(v[idx, 2])  # depth extent: no limb joins a part front or back
+        assert np.ptp(lv[idx, 2]) - width == pytest.approx(0.06 if moved else 0.0, abs=0.004), part
+        assert np.ptp(lv[idx, 1]) == pytest.approx(np.ptp(v[idx, 1]), abs=0.002), part  # no longer
+    assert lv[:, 1].min() == pytest.approx(0.0, abs=1e-4)  # the soles stay
+    assert loosened(b, 0.0, ("torso",)).vertices_local.tolist() == b.vertices_local.tolist()
+    with pytest.raises(ValueError, match="thickness_m"):
+        loosened(b, -0.01, ("torso",))
+    with pytest.raises(ValueError, match="unknown body parts"):
+        loosened(b, 0.01, ("cape",))
 
 
 def test_select_body_exact_and_nearest():

@@ -144,6 +144,21 @@ def test_person_outside_the_image_is_not_visible_but_keeps_truth(tmp_path):
     assert np.isfinite(sc.joints_3d).all()
 
 
+def test_loose_clothes_widen_the_masks_and_keep_the_truth(tmp_path):
+    scenes = [synth.synthesize(tmp_path / str(t), motion="idle", config=synth.SynthConfig(
+        width=W, height=H, frames=(0, 2), background_frames=1, loose=t)) for t in (0.0, 0.04)]
+    plain, loose = (sc.masks() for sc in scenes)
+    np.testing.assert_array_equal(scenes[0].joints_3d, scenes[1].joints_3d)
+    assert (plain & ~loose).sum() == 0  # clothes only add
+    rows = plain.any(axis=(0, 2))
+    assert loose.any(axis=(0, 2)).sum() - rows.sum() <= 1  # no taller: head and shoes stay bare
+    # a 4 cm garment at 3 m is about 3 px on each side at 320x240 (fx 277 px)
+    mid = int(np.flatnonzero(rows).mean())  # the hips
+    widen = (loose[:, mid].sum(axis=1) - plain[:, mid].sum(axis=1)) / 2
+    assert np.all((widen > 2) & (widen < 5)), widen
+    assert json.loads((tmp_path / "0.04" / "scene.json").read_text())["config"]["loose"] == 0.04
+
+
 def test_inside_fraction_of_a_cut_silhouette(the_body):
     cam = default_camera(W, H)
     pose = synth.place(motions.scripted("idle", the_body.skeleton)[:1], the_body.skeleton, cam,
@@ -247,6 +262,10 @@ def test_bad_sources_and_config(tmp_path):
         synth.SynthConfig(width=8, height=480)
     with pytest.raises(ValueError, match="fps"):
         synth.SynthConfig(fps=240.0)
+    with pytest.raises(ValueError, match="loose"):
+        synth.SynthConfig(loose=-0.01)
+    with pytest.raises(ValueError, match="loose"):
+        synth.SynthConfig(loose=float("nan"))
 
 
 def test_load_scene_errors(scene, tmp_path):

@@ -8,8 +8,8 @@ from treemocap.camera import Camera, default_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
-from treemocap.tracker import (RELOCK_FRAMES, SHADOW_REACH_M, Tracker, TrackerConfig, contact_by_heading,
-                               estimate_height, median_column, occluded_mask)
+from treemocap.tracker import (GIRTH_FRAMES, RELOCK_FRAMES, SHADOW_REACH_M, Tracker, TrackerConfig,
+                               contact_by_heading, estimate_height, median_column, occluded_mask, sideways)
 
 
 def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2), clip="05_04"):
@@ -141,6 +141,35 @@ def test_scale_of_a_small_subject_is_measured(small_tree, shared_mocap):
     for i, m in enumerate(masks):
         r = tr.process_mask(m, i, i / 30)
     assert r.scale == pytest.approx(child.height_m / get_body("M04").height_m, rel=0.05)
+
+
+def test_a_silhouette_wider_than_the_model_is_measured_and_thinned(small_tree, shared_mocap):
+    """The model's own silhouettes read 0 px wider; dilated by 3 px (loose clothes, a fuller body), 3."""
+    import cv2
+
+    cam, masks, _, _ = _sequence(shared_mocap, get_body("M04"))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+    wide = np.stack([cv2.dilate(m.astype(np.uint8), disc) > 0 for m in masks])
+    assert len(masks) > GIRTH_FRAMES
+    for seq, expected, cfg in ((masks, 0, TrackerConfig()), (wide, 3, TrackerConfig()),
+                               (wide, 0, TrackerConfig(adapt_girth=False))):
+        tr = Tracker(small_tree, cam, cfg)
+        for i, m in enumerate(seq[:GIRTH_FRAMES]):
+            tr.process_mask(m, i, i / 30)
+            if i < GIRTH_FRAMES - 1:
+                assert tr.girth_px == 0  # fixed once, from the first frames
+        assert tr.girth_px == expected
+
+
+def test_sideways_thins_and_widens_runs_only():
+    m = np.zeros((30, 40), bool)
+    m[5:25, 10:30] = True
+    for px, width in ((3, 14), (-2, 24), (0, 20)):
+        out = sideways(m, px)
+        assert out.sum(axis=1).max() == width
+        assert out.any(axis=1).sum() == 20  # as tall as before
+    with pytest.raises(ValueError, match="px"):
+        sideways(m, 99)
 
 
 def test_limb_and_rest_render_the_same_body(jittered_poses):

@@ -167,7 +167,8 @@ SHADOW_REACH_M = 1.0
 #: Girth (:meth:`Tracker._measure_girth`): the silhouette's outline lies on average this many
 #: canonical 320x240 pixels outside the chosen pose's, the median over the first GIRTH_FRAMES
 #: frames that show the whole subject (then fixed, as the size is); the observed silhouette is
-#: thinned (or widened) sideways by it, at most GIRTH_MAX_PX.
+#: thinned (or widened) sideways by its whole pixels, rounded towards zero (a pose the tree
+#: lacks reads wider too), at most GIRTH_MAX_PX.
 GIRTH_FRAMES = 30
 GIRTH_MAX_PX = 4
 _SIDEWAYS = {r: np.ones((1, 2 * r + 1), np.uint8) for r in range(1, GIRTH_MAX_PX + 1)}
@@ -898,7 +899,7 @@ class Tracker:
         self._girth_samples.append((int(observed.sum()) - int(self._node_area[node])) / outline)
         if len(self._girth_samples) == GIRTH_FRAMES:
             g = float(np.median(self._girth_samples))
-            self._girth_px = int(math.copysign(min(round(abs(g)), GIRTH_MAX_PX), g))
+            self._girth_px = int(np.clip(np.trunc(g), -GIRTH_MAX_PX, GIRTH_MAX_PX))
             log.info("silhouette outline %.1f px outside the model's: thinned by %d px", g, self._girth_px)
 
     def _measure_scale(self, mask: np.ndarray) -> None:

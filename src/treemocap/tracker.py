@@ -26,13 +26,13 @@ import cv2
 import numba
 import numpy as np
 
-from .body import PARTS, get_body
+from .body import PARTS, get_body, neutral_pose
 from .camera import Camera
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_coverage, render_labels, render_silhouettes
 from .silhouette import (DEFAULT_UNSURE_WEIGHT, DistanceConfig, distances, distances_each, frame_weights, level_weights,
                          distance_transform, mask_distances, pyramid, runs_bbox)
-from .skeleton import (CONTRACT_NAMES, MIRROR_CONTRACT, POSE_DIM, angle_slice, contract_joints,
+from .skeleton import (CONTRACT_NAMES, INDEX, MIRROR_CONTRACT, PARENTS, POSE_DIM, angle_slice, contract_joints,
                        euler_zyx_to_matrix, forward_kinematics, matrix_to_euler_zyx, mirror_poses,
                        wrap_angles)
 from .tree import MOTION_SIGMA_FPS, TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels
@@ -171,7 +171,7 @@ SHADOW_REACH_M = 1.0
 #: lacks reads wider too), at most GIRTH_MAX_PX.
 GIRTH_FRAMES = 30
 GIRTH_MAX_PX = 4
-_SIDEWAYS = {r: np.ones((1, 2 * r + 1), np.uint8) for r in range(1, GIRTH_MAX_PX + 1)}
+SIDEWAYS_MIN_PX = 3
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 _SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right_shoulder")]
 #: Depth from size (feet cut off): factors of the last depth tried, the posterior's poses
@@ -405,6 +405,7 @@ class Tracker:
         self._girth_samples: list[float] = []  # outline offsets of the first whole frames, px
         self._girth_px = 0  # sideways thinning of the observed silhouette (< 0: widening), px
         self._girth_frame = -1  # the frame of the last reading
+        self._head_rows = 0  # canonical rows of the model's head and neck (set with the body below)
         self._top_height: float | None = None  # top of the last pose above the ground, m
         # poses whose top is the head (hands below it), which moves slowly enough to range on
         hj = tree.joints[:, :, 1]
@@ -417,6 +418,9 @@ class Tracker:
         self._heights: list[float] = []  # standing heights of frames with the head on top
         self._seen_heights: list[float] = []  # of every measurable frame
         self._body = get_body(tree.body_id)
+        rest, _ = forward_kinematics(self._body.skeleton, neutral_pose()[None])
+        head_m = rest[0, INDEX["HeadTop"], 1] - rest[0, INDEX["Neck"], 1]
+        self._head_rows = int(math.ceil(head_m * self.cam.fy / self._z0))
         self._grids = [_grid(r) for r in config.offset_radius]  # offsets searched per level
         self._size_grid = _grid(SIZE_OFFSET_RADIUS)
         fresh = (np.cos(self.view.yaw[0]) > math.cos(FRESH_YAW)) & self._head_on_top[tree.levels[0].rep]
@@ -623,7 +627,7 @@ class Tracker:
         below = np.logical_or.reduce(below) if below else None
         scores = []
         for G, k in places:
-            canon = sideways(self.canonical_mask(mask, G, k), self._girth_px)
+            canon = sideways(self.canonical_mask(mask, G, k), self._girth_px, keep_top=self._head_rows)
             if below is not None:
                 canon &= ~below
             lw = level_weights(pyramid(canon)[level], config=self.dist_config, max_offset=SIZE_OFFSET_RADIUS + 1,
@@ -831,7 +835,7 @@ class Tracker:
                ) -> FrameResult:
         scale = math.exp(self._log_scale)
         observed = self.canonical_mask(mask, G, k / scale)
-        canon = sideways(observed, self._girth_px)
+        canon = sideways(observed, self._girth_px, keep_top=self._head_rows)
         if unsure is not None:
             unsure = self.canonical_mask(self._above_shadows(unsure, G), G, k / scale)
         fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset, unsure=unsure,
@@ -1504,18 +1508,48 @@ def head_on_top(mask: np.ndarray, metres_per_px: float) -> bool:
     return bool(span > HAND_SPAN_M or offset <= HEAD_OFFSET_M)
 
 
-def sideways(mask: np.ndarray, px: int) -> np.ndarray:
-    """``mask`` (H, W) bool thinned by ``px`` pixels on the left and right of every run (widened if negative).
+def sideways(mask: np.ndarray, px: int, *, keep_top: int = 0) -> np.ndarray:
+    """``mask`` (H, W) bool with each row's runs thinned by ``px`` pixels at each end (widened if negative).
 
     Sideways only: clothes widen the limbs and the body but leave the soles, which place
-    the subject, where they are; a raised arm keeps its thickness, less its tip.
+    the subject, where they are. The ``keep_top`` rows from the silhouette's top (a head
+    and neck, bare) stay as they are, and a run keeps at least :data:`SIDEWAYS_MIN_PX` of
+    its width (a foot seen from the front, a hand), so no row empties and the silhouette's
+    top and bottom stay; an end at the picture's edge, where the body goes on, stays too.
     """
-    if px == 0:
-        return mask
     if abs(px) > GIRTH_MAX_PX:
         raise ValueError(f"px must be within +-{GIRTH_MAX_PX}, got {px}")
-    op = cv2.erode if px > 0 else cv2.dilate
-    return op(mask.astype(np.uint8), _SIDEWAYS[abs(px)]).astype(bool)
+    if px == 0:
+        return mask
+    return _sideways(np.ascontiguousarray(mask, dtype=np.bool_), int(px), SIDEWAYS_MIN_PX, int(keep_top))
+
+
+@numba.njit(cache=True)
+def _sideways(mask, px, min_width, keep_top):  # pragma: no cover - numba
+    h, w = mask.shape
+    out = np.zeros_like(mask)
+    top = h
+    for y in range(h):
+        if top == h and mask[y].any():
+            top = y
+        if y < top + keep_top:
+            out[y] = mask[y]
+            continue
+        x = 0
+        while x < w:
+            if not mask[y, x]:
+                x += 1
+                continue
+            a = x
+            while x < w and mask[y, x]:
+                x += 1
+            b = x
+            ends = (a > 0) + (b < w)  # ends inside the picture, which move
+            g = min(px, max((b - a - min_width) // max(ends, 1), 0)) if px > 0 else px
+            lo = a if a == 0 else max(a + g, 0)
+            hi = b if b == w else min(b - g, w)
+            out[y, lo:hi] = True
+    return out
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray:
@@ -1608,7 +1642,6 @@ def contact_by_heading(body, cam: Camera, n: int = CONTACT_HEADINGS) -> np.ndarr
 
 def _moves_with(body, joint: str) -> np.ndarray:
     """(T,) bool: the triangles of ``body`` that move with ``joint``'s angles."""
-    from .skeleton import INDEX, PARENTS
 
     moves = np.zeros(len(PARENTS), bool)
     moves[INDEX[joint]] = True
@@ -1650,9 +1683,6 @@ def arm_library(body, poses: np.ndarray, limb: str, *, batch: int = 8192
     reps : (G,) int64 ndarray
         The posture that stands for each group.
     """
-    from .body import neutral_pose
-    from .skeleton import INDEX
-
     joints = LIMBS[limb]
     ch = LIMB_CHANNELS[list(LIMBS).index(limb)]
     arms = np.asarray(poses, np.float64)[:, ch]

@@ -8,7 +8,7 @@ from treemocap.camera import Camera, default_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
-from treemocap.tracker import (GIRTH_FRAMES, RELOCK_FRAMES, SHADOW_REACH_M, Tracker, TrackerConfig,
+from treemocap.tracker import (GIRTH_FRAMES, RELOCK_FRAMES, SHADOW_REACH_M, SIDEWAYS_MIN_PX, Tracker, TrackerConfig,
                                contact_by_heading, estimate_height, median_column, occluded_mask, sideways)
 
 
@@ -171,6 +171,21 @@ def test_sideways_thins_and_widens_runs_only():
         assert out.any(axis=1).sum() == 20  # as tall as before
     with pytest.raises(ValueError, match="px"):
         sideways(m, 99)
+
+
+def test_sideways_keeps_the_head_narrow_runs_and_the_picture_edges():
+    m = np.zeros((30, 40), bool)
+    m[2:6, 18:22] = True  # a head, 4 px wide
+    m[6:20, 10:30] = True  # a body
+    m[20:28, 0:6] = True  # a leg at the picture's left edge
+    m[20:28, 14:18] = True  # a foot seen from the front, 4 px wide
+    out = sideways(m, 3, keep_top=4)
+    np.testing.assert_array_equal(out[:6], m[:6])  # 4 rows from the top; then narrow runs stay
+    assert out[10].sum() == 14
+    assert out[24, :6].sum() == 3 and out[24, 0]  # thinned on the inside only
+    assert SIDEWAYS_MIN_PX + 2 > 4 and out[24, 14:18].all()  # too narrow to lose a pixel each side
+    assert sideways(m, 3, keep_top=0)[2:6].sum(axis=1).tolist() == [4] * 4
+    assert out.any(axis=1).tolist() == m.any(axis=1).tolist()  # no row empties
 
 
 def test_limb_and_rest_render_the_same_body(jittered_poses):

@@ -167,10 +167,13 @@ SHADOW_REACH_M = 1.0
 #: Girth (:meth:`Tracker._measure_girth`): the silhouette's outline lies on average this many
 #: canonical 320x240 pixels outside the chosen pose's, the median over the first GIRTH_FRAMES
 #: frames that show the whole subject (then fixed, as the size is); the observed silhouette is
-#: thinned (or widened) sideways by its whole pixels, rounded towards zero (a pose the tree
-#: lacks reads wider too), at most GIRTH_MAX_PX.
+#: thinned (or widened) sideways by the whole pixels it exceeds GIRTH_MARGIN_PX by, at most
+#: GIRTH_MAX_PX. The margin: unclothed bodies of other sizes than the model's read -0.7 to
+#: +1.3 px on 26 dev and bench scenes (a pose the tree lacks reads wider too), and thinning
+#: those by 1 px changed nothing on average.
 GIRTH_FRAMES = 30
 GIRTH_MAX_PX = 4
+GIRTH_MARGIN_PX = 0.25
 SIDEWAYS_MIN_PX = 3
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 _SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right_shoulder")]
@@ -903,7 +906,7 @@ class Tracker:
         self._girth_samples.append((int(observed.sum()) - int(self._node_area[node])) / outline)
         if len(self._girth_samples) == GIRTH_FRAMES:
             g = float(np.median(self._girth_samples))
-            self._girth_px = int(np.clip(np.trunc(g), -GIRTH_MAX_PX, GIRTH_MAX_PX))
+            self._girth_px = int(math.copysign(min(math.floor(max(abs(g) - GIRTH_MARGIN_PX, 0.0)), GIRTH_MAX_PX), g))
             log.info("silhouette outline %.1f px outside the model's: thinned by %d px", g, self._girth_px)
 
     def _measure_scale(self, mask: np.ndarray) -> None:

@@ -59,6 +59,7 @@ def synth(
     noise: float = typer.Option(3.0, "--noise", help="Camera noise sigma, grey levels."),
     flicker: float = typer.Option(0.04, "--flicker", help="Largest relative illumination change."),
     loose: float = typer.Option(0.0, "--loose", help="Loose clothes: metres the shirt and trousers stand off the body."),
+    exposure: float = typer.Option(0.0, "--exposure", help="Motion blur: exposure as a fraction of the frame interval."),
 ) -> None:
     """Render a synthetic scene (video, background video, camera, truth, masks)."""
     from rich.progress import Progress
@@ -79,7 +80,7 @@ def synth(
         hide=synth_mod.parse_range(hide, name="--hide") if hide else None,
         seed=seed, shadow=shadow, background=background, yaw_deg=yaw,
         offset=synth_mod.parse_pair(offset, name="--offset") if offset else (0.0, 0.0),
-        noise=noise, flicker=flicker, loose=loose)
+        noise=noise, flicker=flicker, loose=loose, exposure=exposure)
     source = {"clip": clip} if clip is not None else {"motion": motion or "mixed"}
     with Progress(console=err, transient=True) as bar:
         task = bar.add_task("synthesizing", total=None)

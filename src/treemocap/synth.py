@@ -121,6 +121,8 @@ GARMENTS = {
 #: Parts that loose clothes (:attr:`SynthConfig.loose`) widen, and the most they may add, m.
 LOOSE_PARTS = tuple(p for p, g in GARMENTS.items() if g in ("shirt", "trousers"))
 MAX_LOOSE_M = 0.15
+#: Poses rendered over an exposure (:attr:`SynthConfig.exposure`), the frame's own in the middle.
+EXPOSURE_SAMPLES = 5
 
 #: Shadow-casting segments of the skeleton: (point, point, half-width m for a 1.70 m body).
 _SHADOW_SEGMENTS = (
@@ -180,6 +182,10 @@ class SynthConfig:
     loose : float
         Thickness of loose clothes over the shirt and trousers parts, metres
         (:func:`treemocap.body.loosened`): the silhouette widens, the joints stay.
+    exposure : float
+        The camera's exposure as a fraction of the frame interval (0.5: 1/60 s at 30 fps):
+        the person is rendered at ``EXPOSURE_SAMPLES`` poses over it and the images averaged
+        (motion blur); 0 renders the frame's pose alone. Masks and truth are the frame's pose.
     """
 
     width: int = 640
@@ -198,6 +204,7 @@ class SynthConfig:
     flicker: float = 0.04
     background_frames: int = 30
     loose: float = 0.0
+    exposure: float = 0.0
 
     def __post_init__(self) -> None:
         if int(self.width) < 16 or int(self.height) < 16:
@@ -214,6 +221,8 @@ class SynthConfig:
             raise ValueError(f"flicker must be in [0, 0.5), got {self.flicker}")
         if self.background_frames < 1:
             raise ValueError(f"background_frames must be >= 1, got {self.background_frames}")
+        if not (0 <= self.exposure <= 1):
+            raise ValueError(f"exposure must be a fraction of the frame interval in [0, 1], got {self.exposure}")
         if not (0 <= self.loose <= MAX_LOOSE_M):
             raise ValueError(f"loose must be in [0, {MAX_LOOSE_M}] m, got {self.loose}")
         if len(self.offset) != 2 or not all(math.isfinite(v) for v in self.offset):
@@ -645,6 +654,37 @@ def _person_frame(background: np.ndarray, body, pose: np.ndarray, points: np.nda
     return img, labels > 0
 
 
+def exposure_poses(poses: np.ndarray, i: int, exposure: float, n: int = EXPOSURE_SAMPLES) -> np.ndarray:
+    """Poses (n, 78) over an exposure centred on frame ``i`` of ``poses`` (F, 78).
+
+    At ``exposure`` (a fraction of the frame interval) spread evenly, each between the two
+    frames about it: root positions linearly, angles along their shorter way round; the
+    motion's first and last frames hold at its ends.
+    """
+    t = np.clip(i + exposure * (np.linspace(0.0, 1.0, n) - 0.5), 0, len(poses) - 1)
+    j = np.minimum(np.floor(t).astype(np.int64), len(poses) - 2) if len(poses) > 1 else np.zeros(n, np.int64)
+    f = (t - j)[:, None]
+    a = poses[j]
+    b = poses[np.minimum(j + 1, len(poses) - 1)]
+    step = b - a
+    step[:, 3:] = (step[:, 3:] + np.pi) % (2 * np.pi) - np.pi
+    return a + f * step
+
+
+def _exposed(centre: np.ndarray, background: np.ndarray, body, poses: np.ndarray, camera: Camera,
+             palette: np.ndarray, light_camera: np.ndarray, *, shadow: bool) -> np.ndarray:
+    """The mean of the person's images at ``poses`` (n, 78) over ``background``; the middle one is ``centre``."""
+    points, rotations = forward_kinematics(body.skeleton, poses)
+    total = np.zeros_like(background)
+    for k in range(len(poses)):
+        if k == len(poses) // 2:
+            total += centre
+            continue
+        total += _person_frame(background, body, poses[k], points[k], rotations[k], camera, palette,
+                               light_camera, shadow=shadow)[0]
+    return total / len(poses)
+
+
 def _r(a: np.ndarray, digits: int) -> list:
     return np.round(np.asarray(a, dtype=np.float64), digits).tolist()
 
@@ -759,6 +799,9 @@ def synthesize(out_dir: str | Path, *, clip: str | None = None, motion: str | No
                     img, mask = _person_frame(background, body, placed[i], points[i], rotations[i], cam,
                                               palette, light_cam, shadow=cfg.shadow)
                     fraction = _inside_fraction(body, placed[i], cam, mask)
+                    if cfg.exposure > 0:
+                        img = _exposed(img, background, body, exposure_poses(placed, i, cfg.exposure), cam,
+                                       palette, light_cam, shadow=cfg.shadow)
                 visible[i] = fraction >= VISIBLE_FRACTION
                 sink.write(_finish(img, gains[i], noise))
                 cv2.imwrite(str(out / MASKS_DIR / f"{i:06d}.png"), mask.astype(np.uint8) * 255,

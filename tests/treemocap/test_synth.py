@@ -18,7 +18,7 @@ from treemocap.camera import default_camera
 from treemocap.cli import app
 from treemocap.mocap import heading, load_clip
 from treemocap.render import render_silhouettes
-from treemocap.skeleton import INDEX, contract_joints, forward_kinematics
+from treemocap.skeleton import INDEX, contract_joints, forward_kinematics, wrap_angles
 
 W, H = 320, 240
 N = 15
@@ -159,6 +159,34 @@ def test_loose_clothes_widen_the_masks_and_keep_the_truth(tmp_path):
     assert json.loads((tmp_path / "0.04" / "scene.json").read_text())["config"]["loose"] == 0.04
 
 
+def test_exposure_poses_spread_over_the_frame_interval():
+    poses = np.zeros((3, 78))
+    poses[:, 0] = [0.0, 0.3, 0.9]  # root x, metres
+    poses[:, 5] = np.radians([170.0, -170.0, -150.0])  # across +-180 degrees
+    mid = synth.exposure_poses(poses, 1, 1.0, n=5)
+    np.testing.assert_allclose(mid[2], poses[1])  # the frame's own pose in the middle
+    np.testing.assert_allclose(mid[:, 0], [0.15, 0.225, 0.3, 0.45, 0.6])
+    # the short way round: 170 -> 180 -> -160 degrees, not back through 0
+    np.testing.assert_allclose(np.degrees(wrap_angles(mid[[0, 4], 5] - np.radians([180.0, -160.0]))), 0.0,
+                               atol=1e-9)
+    np.testing.assert_allclose(synth.exposure_poses(poses, 2, 0.5, n=3)[2], poses[2])  # the end holds
+    np.testing.assert_allclose(synth.exposure_poses(poses, 0, 0.0, n=3), poses[[0, 0, 0]])
+
+
+def test_exposure_blurs_a_moving_person_and_keeps_masks_and_truth(tmp_path, the_body):
+    poses = motions.scripted("idle", the_body.skeleton)[:3].copy()
+    poses[:, 0] += 0.15 * np.arange(3)  # a side step of 15 cm a frame
+    scenes = [synth.synthesize(tmp_path / str(e), poses=poses, config=synth.SynthConfig(
+        width=W, height=H, background_frames=1, noise=0.0, flicker=0.0, exposure=e))
+        for e in (0.0, 1.0)]
+    np.testing.assert_array_equal(scenes[0].masks(), scenes[1].masks())
+    np.testing.assert_array_equal(scenes[0].joints_3d, scenes[1].joints_3d)
+    sharp, blurred = (np.stack(_read_video(sc.path / "video.mp4")).astype(np.float32) for sc in scenes)
+    moved = np.abs(sharp - blurred).max(axis=-1) > 40
+    assert moved.sum() > 200  # the body smears sideways
+    assert not moved[:, :, : W // 4].any()  # the background far from the person does not
+
+
 def test_inside_fraction_of_a_cut_silhouette(the_body):
     cam = default_camera(W, H)
     pose = synth.place(motions.scripted("idle", the_body.skeleton)[:1], the_body.skeleton, cam,
@@ -266,6 +294,8 @@ def test_bad_sources_and_config(tmp_path):
         synth.SynthConfig(loose=-0.01)
     with pytest.raises(ValueError, match="loose"):
         synth.SynthConfig(loose=float("nan"))
+    with pytest.raises(ValueError, match="exposure"):
+        synth.SynthConfig(exposure=1.5)
 
 
 def test_load_scene_errors(scene, tmp_path):

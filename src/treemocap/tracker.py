@@ -174,6 +174,7 @@ SHADOW_REACH_M = 1.0
 GIRTH_FRAMES = 30
 GIRTH_MAX_PX = 4
 GIRTH_MARGIN_PX = 0.25
+#: The narrowest a run is thinned to (:func:`sideways`), pixels.
 SIDEWAYS_MIN_PX = 3
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 _SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right_shoulder")]
@@ -408,7 +409,6 @@ class Tracker:
         self._girth_samples: list[float] = []  # outline offsets of the first whole frames, px
         self._girth_px = 0  # sideways thinning of the observed silhouette (< 0: widening), px
         self._girth_frame = -1  # the frame of the last reading
-        self._head_rows = 0  # canonical rows of the model's head and neck (set with the body below)
         self._top_height: float | None = None  # top of the last pose above the ground, m
         # poses whose top is the head (hands below it), which moves slowly enough to range on
         hj = tree.joints[:, :, 1]
@@ -423,7 +423,7 @@ class Tracker:
         self._body = get_body(tree.body_id)
         rest, _ = forward_kinematics(self._body.skeleton, neutral_pose()[None])
         head_m = rest[0, INDEX["HeadTop"], 1] - rest[0, INDEX["Neck"], 1]
-        self._head_rows = int(math.ceil(head_m * self.cam.fy / self._z0))
+        self._head_rows = int(math.ceil(head_m * self.cam.fy / self._z0))  # canonical rows of head and neck
         self._grids = [_grid(r) for r in config.offset_radius]  # offsets searched per level
         self._size_grid = _grid(SIZE_OFFSET_RADIUS)
         fresh = (np.cos(self.view.yaw[0]) > math.cos(FRESH_YAW)) & self._head_on_top[tree.levels[0].rep]

@@ -598,9 +598,8 @@ def loosened(body: BodyModel, thickness_m: float, parts: tuple[str, ...]) -> Bod
     if unknown:
         raise ValueError(f"unknown body parts {unknown}; valid: {', '.join(PARTS)}")
     # in the standing pose (world axes), then back to each vertex's skeleton point frame
-    pos, rot = forward_kinematics(body.skeleton, neutral_pose()[None])
-    rot = rot[0, body.vertex_joint]
-    rest = np.einsum("vab,vb->va", rot, body.vertices_local.astype(np.float64)) + pos[0, body.vertex_joint]
+    rest = posed_vertices(body, neutral_pose()).astype(np.float64)
+    rot = forward_kinematics(body.skeleton, neutral_pose()[None])[1][0, body.vertex_joint]
     normals = np.einsum("vab,vb->va", rot, body.normals_local.astype(np.float64))
     move = np.zeros_like(rest)
     for part in parts:

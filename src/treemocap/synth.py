@@ -54,7 +54,7 @@ from . import mocap, motions
 from .cache import mocap_dir
 from .camera import Camera, default_camera
 from .render import render_buffers, render_silhouettes
-from .skeleton import CONTRACT_NAMES, INDEX, contract_joints, forward_kinematics
+from .skeleton import CONTRACT_NAMES, INDEX, contract_joints, forward_kinematics, wrap_angles
 
 log = logging.getLogger(__name__)
 
@@ -667,7 +667,7 @@ def exposure_poses(poses: np.ndarray, i: int, exposure: float, n: int = EXPOSURE
     a = poses[j]
     b = poses[np.minimum(j + 1, len(poses) - 1)]
     step = b - a
-    step[:, 3:] = (step[:, 3:] + np.pi) % (2 * np.pi) - np.pi
+    step[:, 3:] = wrap_angles(step[:, 3:])
     return a + f * step
 
 

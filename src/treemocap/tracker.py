@@ -12,7 +12,9 @@ image offsets per node, coarse to fine. The reported root is ``G`` plus the foun
 and the pose is turned by the difference between the viewing directions from ``G`` and
 from ``anchor``. A subject taller or shorter than the body model gets a size factor, measured
 over the first frames (the standing height the silhouette shows against the model's own)
-and then fixed, which scales the warp and the reported joints about the ground point.
+and then fixed, which scales the warp and the reported joints about the ground point. A
+silhouette wider than the model's (loose clothes, a fuller body) is likewise measured and
+then thinned sideways before it is matched (:meth:`Tracker._measure_girth`).
 """
 
 from __future__ import annotations

@@ -406,8 +406,6 @@ class Tracker:
         self._occluded_bits = 0
         box = runs_bbox(tree.levels[2].runs)
         self._node_tops = np.stack([box[:, 0], 0.5 * (box[:, 1] + box[:, 3])], axis=1)  # (N, 2) row, column
-        bottom = tree.levels[2].runs
-        self._node_area = np.add.reduceat((bottom.end - bottom.start).astype(np.int64), bottom.offsets[:-1])
         self._girth_samples: list[float] = []  # outline offsets of the first whole frames, px
         self._girth_px = 0  # sideways thinning of the observed silhouette (< 0: widening), px
         self._girth_frame = -1  # the frame of the last reading
@@ -862,9 +860,11 @@ class Tracker:
         d_best = float(found["d2"][j])
         pose_i = int(self.tree.levels[2].rep[node])
         if cfg.adapt_girth and len(self._girth_samples) < GIRTH_FRAMES and self._girth_frame != self._frame \
-                and not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()):
+                and not (mask[0].any() or mask[:, 0].any() or mask[:, -1].any()):
             self._girth_frame = self._frame  # a fresh track's first frame is tracked twice
-            self._measure_girth(observed, node)
+            below = self._below_picture(mask, G, k / scale)
+            self._measure_girth(observed, node, off, TRACK_RESOLUTION[1] if below is None
+                                else int(np.argmax(below[:, 0])))
         # the chosen pose's own lowest point refines the depth of the reported root
         rot, _ = self._view_rotation(G)
         contact = self.tree.contact[pose_i].astype(np.float64) - self.tree.poses[pose_i, :3]
@@ -892,20 +892,26 @@ class Tracker:
         res.spread_m = float(np.sqrt((w * ((f - mean) ** 2).sum(-1).mean(-1)).sum()))
         return res
 
-    def _measure_girth(self, observed: np.ndarray, node: int) -> None:
+    def _measure_girth(self, observed: np.ndarray, node: int, off: np.ndarray, cut: int) -> None:
         """Take one frame's girth reading: how far the silhouette's outline lies outside the pose's.
 
-        The canonical silhouette ``observed`` (240, 320) of a frame that shows the whole
-        subject, against bottom-level ``node``'s: their area difference over the outline's
-        length, in pixels (a subject in loose clothes, or fuller than the model, reads
-        positive). Areas barely depend on where the limbs are, so a pose that is off does
-        not move it much. The median of the first :data:`GIRTH_FRAMES` readings sets
-        :attr:`girth_px` for the rest of the session.
+        The canonical silhouette ``observed`` (240, 320) of a frame that shows the subject
+        but for the legs below the picture (canonical rows from ``cut`` on), against
+        bottom-level ``node``'s at offset ``off`` (dx, dy) above that row: their area
+        difference over the outline's length, in pixels (a subject in loose clothes, or
+        fuller than the model, reads positive). Areas barely depend on where the limbs are,
+        so a pose that is off does not move it much. The median of the first
+        :data:`GIRTH_FRAMES` readings sets :attr:`girth_px` for the rest of the session.
         """
-        outline = int((observed & ~cv2.erode(observed.astype(np.uint8), _CROSS).astype(bool)).sum())
+        edge = observed & ~cv2.erode(observed.astype(np.uint8), _CROSS).astype(bool)
+        outline = int(edge[:cut - 1].sum())  # the row at the picture's edge is no outline
         if outline == 0:
             return
-        self._girth_samples.append((int(observed.sum()) - int(self._node_area[node])) / outline)
+        runs = self.tree.levels[2].runs
+        lo, hi = runs.offsets[node], runs.offsets[node + 1]
+        above = runs.row[lo:hi].astype(np.int64) + int(off[1]) < cut
+        area = int((runs.end[lo:hi] - runs.start[lo:hi])[above].sum())
+        self._girth_samples.append((int(observed[:cut].sum()) - area) / outline)
         if len(self._girth_samples) == GIRTH_FRAMES:
             g = float(np.median(self._girth_samples))
             self._girth_px = int(math.copysign(min(math.floor(max(abs(g) - GIRTH_MARGIN_PX, 0.0)), GIRTH_MAX_PX), g))

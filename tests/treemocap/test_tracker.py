@@ -630,6 +630,25 @@ def test_tracks_a_person_whose_feet_are_out_of_the_picture(wide_tree, shared_moc
     assert np.abs(np.median(depth)) < 0.15, np.median(depth)
 
 
+def test_girth_is_read_above_the_picture_bottom_where_the_feet_are_cut_off(wide_tree, shared_mocap):
+    """A 16:9 webcam shows a person 2.7 m away down to the shins: the girth is read on what it shows."""
+    import cv2
+
+    body = get_body("M04")
+    _, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 3 * 40, 3), shift=(0.2, 0.3), clip="02_04")
+    cam = default_camera(1280, 720)
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    assert masks[:, -1].any(axis=1).mean() > 0.9  # the legs run off the bottom edge
+    # 4 px in the image are 3.3 at the canonical 3.3 m from 2.7 m, the reading's scale
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+    wide = np.stack([cv2.dilate(m.astype(np.uint8), disc) > 0 for m in masks])
+    for seq, expected in ((masks, {0}), (wide, {2, 3})):
+        tr = Tracker(wide_tree, cam)
+        for i, m in enumerate(seq):
+            tr.process_mask(m, i, i / 30)
+        assert tr.girth_px in expected
+
+
 @pytest.fixture(scope="module")
 def close_camera():
     """A webcam 1.45 m high, 1.6 m from the origin: a person there is seen from the thighs up."""

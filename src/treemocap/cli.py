@@ -313,7 +313,10 @@ def track(
     except KeyboardInterrupt:
         print("treemocap: interrupted; lines written so far are kept", file=sys.stderr)
         raise typer.Exit(130) from None
-    t = Table(title=f"{summary.frames} frames, {summary.tracked} with a person, body {summary.body_id}")
+    thinned = f", silhouette thinned by {summary.girth_px} px" if summary.girth_px > 0 else (
+        f", silhouette widened by {-summary.girth_px} px" if summary.girth_px < 0 else "")
+    t = Table(title=f"{summary.frames} frames, {summary.tracked} with a person, body {summary.body_id} "
+                    f"at {summary.size_factor:.2f} of its size{thinned}")
     for col in ("ms/frame", "min", "max", "avg"):
         t.add_column(col, justify="right")
     for name, lo, hi, avg in summary.timing:

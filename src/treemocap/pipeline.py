@@ -60,6 +60,8 @@ class TrackSummary:
     body_id: str
     timing: list
     tree_path: Path
+    size_factor: float = 1.0  # the subject's size over the body model's
+    girth_px: int = 0  # sideways thinning of the silhouette (Tracker.girth_px)
 
 
 def default_lag(input: str) -> float:
@@ -314,7 +316,8 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     if done and n_tracked and not told and job.tracker.adapt_scale and not tracker.size_measured:
         log.warning("the subject's height never showed whole in the picture: distances assume the %.2f m "
                     "body model %s; give --subject height=... if the subject's differs", body.height_m, body.id)
-    return TrackSummary(n_frames, n_tracked, body.id, timing_table(ms), tree_path)
+    return TrackSummary(n_frames, n_tracked, body.id, timing_table(ms), tree_path,
+                        size_factor=tracker.size_factor, girth_px=tracker.girth_px)
 
 
 def _choose_body(job: TrackJob, camera: Camera, pending: list, frames_iter, masks_of, n_skip: int) -> BodyModel:

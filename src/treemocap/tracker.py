@@ -615,7 +615,7 @@ class Tracker:
             level, nodes, depths = 1, np.unique(tree.levels[2].parent[nodes]), depth * SIZE_FACTORS
         else:
             level, nodes, depths = 0, self._fresh_nodes, FRESH_DEPTHS_M
-        scale = math.exp(self._log_scale)
+        scale = self.size_factor
         grid = self._size_grid
         places = []
         for z in depths:
@@ -824,6 +824,11 @@ class Tracker:
         return self._girth_px
 
     @property
+    def size_factor(self) -> float:
+        """The subject's size over the body model's (1 until measured)."""
+        return math.exp(self._log_scale)
+
+    @property
     def size_measured(self) -> bool:
         """Whether a silhouette has shown the subject's height (head and feet in the picture)."""
         return bool(self._seen_heights)
@@ -836,7 +841,7 @@ class Tracker:
 
     def _track(self, res: FrameResult, mask: np.ndarray, unsure: np.ndarray | None, G: np.ndarray, k: float
                ) -> FrameResult:
-        scale = math.exp(self._log_scale)
+        scale = self.size_factor
         observed = self.canonical_mask(mask, G, k / scale)
         canon = sideways(observed, self._girth_px, keep_top=self._head_rows)
         if unsure is not None:

@@ -1,6 +1,7 @@
 """End-to-end `treemocap track` on a short synthetic scene, and its bad-input errors."""
 
 import json
+import re
 import shutil
 
 import cv2
@@ -45,6 +46,9 @@ def test_track_writes_every_output(tracked, scene):
     assert set(rec) >= {"frame", "time_s", "joints_3d", "joints_2d", "root", "occluded", "ms"}
     assert set(rec["ms"]) >= {"capture", "pose", "total"}
     assert "pose" in res.output or "capture" in res.output  # the timing table
+    # the body model and the subject's measured size against it, over the table (rich wraps its title)
+    size = re.search(r"body M04 at (\d\.\d\d) of its size", " ".join(res.output.split()))
+    assert size and 0.8 < float(size.group(1)) < 1.2, res.output
     cap = cv2.VideoCapture(str(out / "overlay.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == scene.n_frames
 

@@ -846,8 +846,9 @@ class Tracker:
         canon = sideways(observed, self._girth_px, keep_top=self._head_rows)
         if unsure is not None:
             unsure = self.canonical_mask(self._above_shadows(unsure, G), G, k / scale)
+        below = self._below_picture(mask, G, k / scale)
         fw = frame_weights(canon, config=self.dist_config, max_offset=self.max_offset, unsure=unsure,
-                           outside=self._below_picture(mask, G, k / scale))
+                           outside=below)
         found: dict = {}
         lik = self._likelihood(fw, found)
         cfg = self.config
@@ -867,7 +868,6 @@ class Tracker:
         if cfg.adapt_girth and len(self._girth_samples) < GIRTH_FRAMES and self._girth_frame != self._frame \
                 and not (mask[0].any() or mask[:, 0].any() or mask[:, -1].any()):
             self._girth_frame = self._frame  # a fresh track's first frame is tracked twice
-            below = self._below_picture(mask, G, k / scale)
             self._measure_girth(observed, node, off, TRACK_RESOLUTION[1] if below is None
                                 else int(np.argmax(below[:, 0])))
         # the chosen pose's own lowest point refines the depth of the reported root

@@ -285,6 +285,32 @@ def arm_errors(pred3: np.ndarray, truth3: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p - t, axis=-1).mean(-1)
 
 
+def image_arm_errors(pred2: np.ndarray, truth2: np.ndarray, depth_m: np.ndarray, fx: float) -> np.ndarray:
+    """:func:`arm_errors` in the image plane: what an overlay like the paper's Figure 4 shows.
+
+    The elbows' and wrists' pixel errors relative to the pelvis, turned into metres at the
+    subject's depth, so that they compare with the 3D thresholds.
+
+    Parameters
+    ----------
+    pred2, truth2 : (F, 15, 2) float ndarray
+        Pixels, NaN where there is no estimate / no person.
+    depth_m : (F,) float ndarray
+        Camera depth of the true pelvis, metres.
+    fx : float
+        Focal length of the images, pixels.
+
+    Returns
+    -------
+    (F,) float64 ndarray
+        Metres; NaN where either is missing.
+    """
+    pelvis = CONTRACT_NAMES.index("pelvis")
+    p = pred2[:, _ARM] - pred2[:, pelvis:pelvis + 1]
+    t = truth2[:, _ARM] - truth2[:, pelvis:pelvis + 1]
+    return np.linalg.norm(p - t, axis=-1).mean(-1) * np.asarray(depth_m, np.float64) / fx
+
+
 def classify_arm_run(arm_error: np.ndarray, *, has_truth: np.ndarray | None = None) -> str:
     """Figure 4 class of a run from its per-frame arm error (see ``FIG4_*`` thresholds).
 
@@ -372,8 +398,8 @@ class BenchResult:
     timing : list of (name, min, max, avg)
         Milliseconds per frame over all scenes (the paper's Table 1).
     figure4 : dict
-        ``{"counts": {config: {class: n}}, "runs": [{run fields, config: class}],
-        "frames": n}``; empty when not run.
+        ``{"counts": {config: {class: n}}, "counts_image": the same in the image plane,
+        "runs": [{run fields, config: class}], "frames": n}``; empty when not run.
     peak_memory_mb : float
         Largest resident set of this process, and separately of the Figure 4 workers.
     machine : dict
@@ -598,6 +624,7 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
         masks = observed_masks(scene)
         truth3, truth2 = _visible_truth(scene)
         has_truth = np.all(np.isfinite(truth3), axis=(1, 2))
+        depth = scene.camera.world_to_camera(truth3[:, CONTRACT_NAMES.index("pelvis")])[:, 2]
         for label, distance, dynamics in configs:
             tracker = Tracker(tree, scene.camera, TrackerConfig(distance=distance, dynamics=dynamics,
                                                                 **tracker_kwargs), arm_libraries=libraries)
@@ -609,10 +636,16 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
                     pred[i], pred2[i] = r.joints_3d, r.joints_2d
             err = arm_errors(pred, truth3)[has_truth]
             err2 = np.linalg.norm(pred2[:, _ARM] - truth2[:, _ARM], axis=-1).mean(-1)[has_truth]
+            err_img = image_arm_errors(pred2, truth2, depth, scene.camera.fx)[has_truth]
             out.append({"scene": d, "config": label, "class": classify_arm_run(err),
-                        "arm_error_mm": float(np.nanmean(err) * 1e3) if np.isfinite(err).any() else float("nan"),
+                        "class_image": classify_arm_run(err_img),
+                        "arm_error_mm": _mean_mm(err), "arm_error_image_mm": _mean_mm(err_img),
                         "arm_error_px": float(np.nanmean(err2)) if np.isfinite(err2).any() else float("nan")})
     return out, _own_peak_mb()
+
+
+def _mean_mm(err: np.ndarray) -> float:
+    return float(np.nanmean(err) * 1e3) if np.isfinite(err).any() else float("nan")
 
 
 def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str | Path, *,
@@ -632,8 +665,9 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
     Returns
     -------
     dict
-        ``{"counts": {label: {class: n}}, "runs": [...], "frames": F, "fps": fps, "configs": [...],
-        "worker_peak_mb": MB}`` (the peak is 0 when tracked in this process).
+        ``{"counts": {label: {class: n}}, "counts_image": {label: {class: n}}, "runs": [...],
+        "frames": F, "fps": fps, "configs": [...], "worker_peak_mb": MB}`` (the peak is 0 when
+        tracked in this process); ``counts_image`` classes :func:`image_arm_errors`.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -677,11 +711,16 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
         for r in rows:
             if r["scene"] == d:
                 entry[r["config"]] = r["class"]
+                entry[r["config"] + " image"] = r["class_image"]
                 entry[r["config"] + " arm mm"] = round(r["arm_error_mm"], 1)
+                entry[r["config"] + " image mm"] = round(r["arm_error_image_mm"], 1)
                 entry[r["config"] + " arm px"] = round(r["arm_error_px"], 1)
         table.append(entry)
     counts = {label: {c: sum(e[label] == c for e in table) for c in FIG4_CLASSES} for label, _, _ in FIG4_CONFIGS}
-    return {"counts": counts, "runs": table, "frames": runs[0].frames if runs else 0, "fps": FIG4_FPS,
+    image = {label: {c: sum(e[label + " image"] == c for e in table) for c in FIG4_CLASSES}
+             for label, _, _ in FIG4_CONFIGS}
+    return {"counts": counts, "counts_image": image, "runs": table, "frames": runs[0].frames if runs else 0,
+            "fps": FIG4_FPS,
             "configs": [label for label, _, _ in FIG4_CONFIGS], "worker_peak_mb": peak}
 
 
@@ -883,10 +922,25 @@ def _fig4_rows(result: BenchResult) -> tuple[list[str], list[list[str]]]:
     f = result.figure4
     header = ["class"] + list(f["configs"])
     rows = [[c] + [str(f["counts"][label][c]) for label in f["configs"]] for c in FIG4_CLASSES]
-    for unit, about, fmt in (("mm", "arm error, mm (3D)", ".0f"), ("px", "arm error in the image, px", ".1f")):
-        rows.append([about] + [_f(float(np.nanmean([e.get(f"{label} arm {unit}", np.nan) for e in f["runs"]])), fmt)
+    rows += [[f"{c} in the image plane"] + [str(f["counts_image"][label][c]) for label in f["configs"]]
+             for c in FIG4_CLASSES]
+    for key, about, fmt in (("arm mm", "arm error, mm (3D)", ".0f"),
+                            ("image mm", "arm error in the image plane, mm", ".0f"),
+                            ("arm px", "arm error in the image, px", ".1f")):
+        rows.append([about] + [_f(float(np.nanmean([e.get(f"{label} {key}", np.nan) for e in f["runs"]])), fmt)
                                for label in f["configs"]])
     return header, rows
+
+
+_FIG4_RUNS_ABOUT = "Each cell: the run's class in 3D / in the image plane."
+
+
+def _fig4_run_rows(result: BenchResult) -> tuple[list[str], list[list[str]]]:
+    f = result.figure4
+    cols = ["run", "body", "speed", "yaw", "start"] + list(f["configs"])
+    rows = [[e["name"], e["body"], e["speed"], e["yaw"], e["start"]] + [f"{e[c]} / {e[c + ' image']}" for c in f["configs"]]
+            for e in f["runs"]]
+    return cols, rows
 
 
 def _frames(n: float) -> str:
@@ -1038,16 +1092,17 @@ def _plots(result: BenchResult, out: Path) -> list[str]:
         files.append("timing.png")
     if result.figure4:
         f = result.figure4
-        fig, ax = plt.subplots(figsize=(6, 3))
-        bottom = np.zeros(len(f["configs"]))
-        for c, colour in zip(FIG4_CLASSES, ("tab:green", "tab:orange", "tab:red")):
-            v = np.array([f["counts"][label][c] for label in f["configs"]], float)
-            ax.bar(f["configs"], v, bottom=bottom, color=colour, label=c)
-            bottom += v
-        ax.set_ylabel("runs")
-        ax.tick_params(axis="x", labelsize=8)
-        ax.legend(fontsize=8)
-        ax.set_title("Figure 4: arm swing runs by class")
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3), sharey=True)
+        for ax, key, where in zip(axes, ("counts", "counts_image"), ("3D", "in the image plane")):
+            bottom = np.zeros(len(f["configs"]))
+            for c, colour in zip(FIG4_CLASSES, ("tab:green", "tab:orange", "tab:red")):
+                v = np.array([f[key][label][c] for label in f["configs"]], float)
+                ax.bar(f["configs"], v, bottom=bottom, color=colour, label=c)
+                bottom += v
+            ax.tick_params(axis="x", labelsize=7)
+            ax.set_title(f"Figure 4 runs by class, {where}", fontsize=9)
+        axes[0].set_ylabel("runs")
+        axes[0].legend(fontsize=8)
         fig.tight_layout()
         fig.savefig(out / "figure4.png", dpi=90)
         plt.close(fig)
@@ -1091,8 +1146,11 @@ def _notes() -> list[str]:
         f"*fail* when over {FIG4_LOST_M * 1e3:.0f} mm (or no estimate) in more than "
         f"{FIG4_FAIL_FRACTION:.0%} of the last {FIG4_TAIL:.0%} of the frames; *success* when under "
         f"{FIG4_SUCCESS_M * 1e3:.0f} mm in at least {FIG4_SUCCESS_FRACTION:.0%} of the frames; *error* otherwise. "
-        "The table's last rows are the mean over runs of that error and of the elbows' and wrists' error "
-        "in the image (pixels at 320x240), which is all an overlay like the paper's shows. "
+        "The classes *in the image plane* apply the same thresholds to what an overlay like the paper's "
+        "shows: the elbows' and wrists' pixel errors relative to the pelvis, in metres at the subject's "
+        "depth (the paper judged its runs by eye on such overlays). "
+        "The table's last rows are the mean over runs of those errors and of the elbows' and wrists' error "
+        "in the image (pixels at 320x240). "
         f"Runs vary body ({', '.join(FIG4_BODIES)}), speed ({', '.join(map(str, FIG4_SPEEDS))}), "
         f"heading ({', '.join(f'{y:+.0f}' for y in FIG4_YAWS_DEG)} degrees), start frame and noise seed.",
         "Times: capture = reading and decoding a frame; pose = the tracker; total includes background "
@@ -1115,10 +1173,7 @@ def write_report(result: BenchResult, out_dir: str | Path) -> tuple[Path, Path]:
         md += ["## Gestures", "", _GESTURE_ABOUT, "", _md_table(GESTURE_COLUMNS, gestures), ""]
     md += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
     if result.figure4:
-        cols = ["run", "body", "speed", "yaw", "start"] + list(result.figure4["configs"])
-        rows = [[e["name"], e["body"], e["speed"], e["yaw"], e["start"]] + [e[c] for c in result.figure4["configs"]]
-                for e in result.figure4["runs"]]
-        md += ["## Figure 4 runs", "", _md_table(cols, rows), ""]
+        md += ["## Figure 4 runs", "", _FIG4_RUNS_ABOUT, "", _md_table(*_fig4_run_rows(result)), ""]
     stills = [(r.scene.name, k, r.stills[k]) for r in result.scenes for k in ("best", "worst") if k in r.stills]
     if stills:
         md += ["## Best and worst frames", "", "Estimate drawn over the frame; true joints as green circles.", ""]
@@ -1157,10 +1212,7 @@ def write_report(result: BenchResult, out_dir: str | Path) -> tuple[Path, Path]:
         h += ["<h2>Best and worst frames</h2><p>Estimate drawn over the frame; true joints as green circles.</p>"]
         h += [f"<img src='{f}' title='{html.escape(n)} {k}'>" for n, k, f in stills]
     if result.figure4:
-        cols = ["run", "body", "speed", "yaw", "start"] + list(result.figure4["configs"])
-        rows = [[e["name"], e["body"], e["speed"], e["yaw"], e["start"]] + [e[c] for c in result.figure4["configs"]]
-                for e in result.figure4["runs"]]
-        h += ["<h2>Figure 4 runs</h2>", table(cols, rows)]
+        h += ["<h2>Figure 4 runs</h2>", f"<p>{html.escape(_FIG4_RUNS_ABOUT)}</p>", table(*_fig4_run_rows(result))]
     h += ["<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in _notes()) + "</ul></body></html>"]
     html_path = out / "index.html"
     html_path.write_text("\n".join(h), encoding="utf-8")

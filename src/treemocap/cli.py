@@ -447,5 +447,7 @@ def bench(
         f = result.figure4
         Console().print("figure 4: " + "; ".join(
             f"{c} " + "/".join(str(f["counts"][c][k]) for k in ("success", "error", "fail")) for c in f["configs"])
-            + " (success/error/fail)")
+            + " (success/error/fail; in the image plane: "
+            + "; ".join(f"{c} " + "/".join(str(f["counts_image"][c][k]) for k in ("success", "error", "fail"))
+                        for c in f["configs"]) + ")")
     Console().print(f"wrote {out / 'index.html'}" + (f" and {readme}" if readme else ""))

@@ -6,7 +6,8 @@ from typer.testing import CliRunner
 
 from treemocap import bench
 from treemocap.bench import (FIG4_LOST_M, FIG4_SUCCESS_M, README_END, README_START, BenchScene,
-                             arm_errors, classify_arm_run, figure4_runs, prepare_scene, update_readme)
+                             arm_errors, classify_arm_run, figure4_runs, image_arm_errors, prepare_scene,
+                             update_readme)
 from treemocap.mocap import HELD_OUT_CLIPS
 from treemocap.pipeline import FILE_LAG_S
 from treemocap.skeleton import CONTRACT_NAMES
@@ -84,6 +85,20 @@ def test_arm_errors_match_a_loop_and_ignore_a_body_shift():
     np.testing.assert_allclose(arm_errors(truth + [0.3, 0.0, -1.0], truth), 0.0, atol=1e-12)
     pred[2] = np.nan
     assert np.isnan(arm_errors(pred, truth)[2])
+
+
+def test_image_arm_errors_are_metres_at_the_subjects_depth():
+    rng = np.random.default_rng(1)
+    truth = rng.uniform(50, 250, size=(4, 15, 2))
+    pred = truth.copy()
+    arms = [CONTRACT_NAMES.index(n) for n in bench.ARM_JOINTS]
+    pred[:, arms] += [3.0, 4.0]  # 5 px off, the pelvis right
+    depth = np.array([2.0, 3.0, 4.0, 5.0])
+    np.testing.assert_allclose(image_arm_errors(pred, truth, depth, 250.0), 5.0 * depth / 250.0)
+    # the whole figure moved: nothing wrong relative to the pelvis
+    np.testing.assert_allclose(image_arm_errors(truth + [7.0, -2.0], truth, depth, 250.0), 0.0, atol=1e-12)
+    pred[1] = np.nan
+    assert np.isnan(image_arm_errors(pred, truth, depth, 250.0)[1])
 
 
 # --- README block ---------------------------------------------------------------------------
@@ -204,8 +219,9 @@ def test_quick_bench_writes_the_report(tiny_mocap, tmp_path):
     for s in data["scenes"]:  # the tracked and the true poses through the same recognizer, paired
         g = s["gestures"]
         assert g["matched"] + g["missed"] == len(g["truth"]) and g["matched"] + g["extra"] == len(g["tracked"])
-    counts = result.figure4["counts"]
-    assert all(sum(c.values()) == bench.QUICK_FIG4_RUNS for c in counts.values())
+    for key in ("counts", "counts_image"):
+        assert all(sum(c.values()) == bench.QUICK_FIG4_RUNS for c in result.figure4[key].values())
+    assert all(" / " in r for r in bench._fig4_run_rows(result)[1][0][5:])
     _, rows = bench._fig4_rows(result)
     image_px = [float(v) for v in rows[-1][1:]]  # every run tracked: a finite error in the image
     assert rows[-1][0].endswith("px") and all(0.0 <= v < 100.0 for v in image_px)

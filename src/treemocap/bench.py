@@ -271,13 +271,13 @@ def arm_errors(pred3: np.ndarray, truth3: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    pred3, truth3 : (F, 15, 3) float ndarray
-        World metres, NaN where there is no estimate / no person.
+    pred3, truth3 : (F, 15, D) float ndarray
+        World metres (D = 3; pixels for D = 2), NaN where there is no estimate / no person.
 
     Returns
     -------
     (F,) float64 ndarray
-        Metres; NaN where either is missing.
+        Metres (pixels for D = 2); NaN where either is missing.
     """
     pelvis = CONTRACT_NAMES.index("pelvis")
     p = pred3[:, _ARM] - pred3[:, pelvis:pelvis + 1]
@@ -305,10 +305,7 @@ def image_arm_errors(pred2: np.ndarray, truth2: np.ndarray, depth_m: np.ndarray,
     (F,) float64 ndarray
         Metres; NaN where either is missing.
     """
-    pelvis = CONTRACT_NAMES.index("pelvis")
-    p = pred2[:, _ARM] - pred2[:, pelvis:pelvis + 1]
-    t = truth2[:, _ARM] - truth2[:, pelvis:pelvis + 1]
-    return np.linalg.norm(p - t, axis=-1).mean(-1) * np.asarray(depth_m, np.float64) / fx
+    return arm_errors(pred2, truth2) * np.asarray(depth_m, np.float64) / fx
 
 
 def classify_arm_run(arm_error: np.ndarray, *, has_truth: np.ndarray | None = None) -> str:

@@ -636,13 +636,14 @@ def _figure4_task(tree_path: str, scene_dirs: list[str], configs: tuple, tracker
             err_img = image_arm_errors(pred2, truth2, depth, scene.camera.fx)[has_truth]
             out.append({"scene": d, "config": label, "class": classify_arm_run(err),
                         "class_image": classify_arm_run(err_img),
-                        "arm_error_mm": _mean_mm(err), "arm_error_image_mm": _mean_mm(err_img),
-                        "arm_error_px": float(np.nanmean(err2)) if np.isfinite(err2).any() else float("nan")})
+                        "arm_error_mm": 1e3 * _finite_mean(err), "arm_error_image_mm": 1e3 * _finite_mean(err_img),
+                        "arm_error_px": _finite_mean(err2)})
     return out, _own_peak_mb()
 
 
-def _mean_mm(err: np.ndarray) -> float:
-    return float(np.nanmean(err) * 1e3) if np.isfinite(err).any() else float("nan")
+def _finite_mean(x: np.ndarray) -> float:
+    """Mean of the finite values, NaN when there are none (no warning)."""
+    return float(np.nanmean(x)) if np.isfinite(x).any() else float("nan")
 
 
 def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str | Path, *,
@@ -717,8 +718,7 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
     image = {label: {c: sum(e[label + " image"] == c for e in table) for c in FIG4_CLASSES}
              for label, _, _ in FIG4_CONFIGS}
     return {"counts": counts, "counts_image": image, "runs": table, "frames": runs[0].frames if runs else 0,
-            "fps": FIG4_FPS,
-            "configs": [label for label, _, _ in FIG4_CONFIGS], "worker_peak_mb": peak}
+            "fps": FIG4_FPS, "configs": [label for label, _, _ in FIG4_CONFIGS], "worker_peak_mb": peak}
 
 
 # --- the whole bench ----------------------------------------------------------------------

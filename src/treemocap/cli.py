@@ -445,9 +445,11 @@ def bench(
         Console().print(f"  {name:<8} min {lo:6.1f}  max {hi:6.1f}  avg {avg:6.1f} ms/frame")
     if result.figure4:
         f = result.figure4
-        Console().print("figure 4: " + "; ".join(
-            f"{c} " + "/".join(str(f["counts"][c][k]) for k in ("success", "error", "fail")) for c in f["configs"])
-            + " (success/error/fail; in the image plane: "
-            + "; ".join(f"{c} " + "/".join(str(f["counts_image"][c][k]) for k in ("success", "error", "fail"))
-                        for c in f["configs"]) + ")")
+
+        def classes(key: str) -> str:
+            return "; ".join(f"{c} " + "/".join(str(f[key][c][k]) for k in ("success", "error", "fail"))
+                             for c in f["configs"])
+
+        Console().print(f"figure 4: {classes('counts')} (success/error/fail; in the image plane: "
+                        f"{classes('counts_image')})")
     Console().print(f"wrote {out / 'index.html'}" + (f" and {readme}" if readme else ""))

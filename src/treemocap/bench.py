@@ -1145,7 +1145,7 @@ def _notes() -> list[str]:
         f"{FIG4_SUCCESS_M * 1e3:.0f} mm in at least {FIG4_SUCCESS_FRACTION:.0%} of the frames; *error* otherwise. "
         "The classes *in the image plane* apply the same thresholds to what an overlay like the paper's "
         "shows: the elbows' and wrists' pixel errors relative to the pelvis, in metres at the subject's "
-        "depth (the paper judged its runs by eye on such overlays). "
+        "depth (the paper shows its three classes as such overlays and gives no numeric threshold). "
         "The table's last rows are the mean over runs of those errors and of the elbows' and wrists' error "
         "in the image (pixels at 320x240). "
         f"Runs vary body ({', '.join(FIG4_BODIES)}), speed ({', '.join(map(str, FIG4_SPEEDS))}), "

@@ -1099,7 +1099,7 @@ def _plots(result: BenchResult, out: Path) -> list[str]:
             ax.tick_params(axis="x", labelsize=7)
             ax.set_title(f"Figure 4 runs by class, {where}", fontsize=9)
         axes[0].set_ylabel("runs")
-        axes[0].legend(fontsize=8)
+        axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
         fig.tight_layout()
         fig.savefig(out / "figure4.png", dpi=90)
         plt.close(fig)

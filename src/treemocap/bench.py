@@ -1096,7 +1096,7 @@ def _plots(result: BenchResult, out: Path) -> list[str]:
                 v = np.array([f[key][label][c] for label in f["configs"]], float)
                 ax.bar(f["configs"], v, bottom=bottom, color=colour, label=c)
                 bottom += v
-            ax.tick_params(axis="x", labelsize=7)
+            ax.tick_params(axis="x", labelsize=7, labelrotation=30)
             ax.set_title(f"Figure 4 runs by class, {where}", fontsize=9)
         axes[0].set_ylabel("runs")
         axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))

@@ -918,7 +918,7 @@ def _timing_rows(result: BenchResult) -> list[list[str]]:
 def _fig4_rows(result: BenchResult) -> tuple[list[str], list[list[str]]]:
     f = result.figure4
     header = ["class"] + list(f["configs"])
-    rows = [[c] + [str(f["counts"][label][c]) for label in f["configs"]] for c in FIG4_CLASSES]
+    rows = [[f"{c} in 3D"] + [str(f["counts"][label][c]) for label in f["configs"]] for c in FIG4_CLASSES]
     rows += [[f"{c} in the image plane"] + [str(f["counts_image"][label][c]) for label in f["configs"]]
              for c in FIG4_CLASSES]
     for key, about, fmt in (("arm mm", "arm error, mm (3D)", ".0f"),

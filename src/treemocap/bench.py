@@ -714,9 +714,8 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
                 entry[r["config"] + " image mm"] = round(r["arm_error_image_mm"], 1)
                 entry[r["config"] + " arm px"] = round(r["arm_error_px"], 1)
         table.append(entry)
-    counts = {label: {c: sum(e[label] == c for e in table) for c in FIG4_CLASSES} for label, _, _ in FIG4_CONFIGS}
-    image = {label: {c: sum(e[label + " image"] == c for e in table) for c in FIG4_CLASSES}
-             for label, _, _ in FIG4_CONFIGS}
+    counts, image = ({label: {c: sum(e[label + suffix] == c for e in table) for c in FIG4_CLASSES}
+                      for label, _, _ in FIG4_CONFIGS} for suffix in ("", " image"))
     return {"counts": counts, "counts_image": image, "runs": table, "frames": runs[0].frames if runs else 0,
             "fps": FIG4_FPS, "configs": [label for label, _, _ in FIG4_CONFIGS], "worker_peak_mb": peak}
 
@@ -918,9 +917,8 @@ def _timing_rows(result: BenchResult) -> list[list[str]]:
 def _fig4_rows(result: BenchResult) -> tuple[list[str], list[list[str]]]:
     f = result.figure4
     header = ["class"] + list(f["configs"])
-    rows = [[f"{c} in 3D"] + [str(f["counts"][label][c]) for label in f["configs"]] for c in FIG4_CLASSES]
-    rows += [[f"{c} in the image plane"] + [str(f["counts_image"][label][c]) for label in f["configs"]]
-             for c in FIG4_CLASSES]
+    rows = [[f"{c} {where}"] + [str(f[key][label][c]) for label in f["configs"]]
+            for key, where in (("counts", "in 3D"), ("counts_image", "in the image plane")) for c in FIG4_CLASSES]
     for key, about, fmt in (("arm mm", "arm error, mm (3D)", ".0f"),
                             ("image mm", "arm error in the image plane, mm", ".0f"),
                             ("arm px", "arm error in the image, px", ".1f")):

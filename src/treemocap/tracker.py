@@ -1658,7 +1658,6 @@ def contact_by_heading(body, cam: Camera, n: int = CONTACT_HEADINGS) -> np.ndarr
 
 def _moves_with(body, joint: str) -> np.ndarray:
     """(T,) bool: the triangles of ``body`` that move with ``joint``'s angles."""
-
     moves = np.zeros(len(PARENTS), bool)
     moves[INDEX[joint]] = True
     for j in range(len(PARENTS)):  # parents come before children

@@ -132,6 +132,11 @@ HANDS_BELOW_HEAD_M = 0.1
 #: do, the feet's counts for this much.
 DEPTH_AGREEMENT_M = 0.25
 FEET_WEIGHT = 0.5
+#: How far the pose's top point may lie from the subject's top, metres (hair, a lean the
+#: silhouette does not show): the top's depth reading is good to this over its height
+#: above the camera, times the depth. Feet read further than the top by more than that
+#: (and ``DEPTH_AGREEMENT_M``) may have been lost (:meth:`Tracker.ground_position`).
+TOP_HEIGHT_SD_M = 0.05
 #: Body parts the refinement swaps, by the joints whose angles move them (the spine carries
 #: the arms and head); a swap must lower the silhouette distance by this fraction.
 LIMBS: dict[str, tuple[str, ...]] = {
@@ -398,6 +403,9 @@ class Tracker:
         self._frame = 0
         self._entering = 0  # frames left of taking depth readings as they are (:data:`ENTERING_FRAMES`)
         self._reading: float | None = None  # the last call's depth reading (:meth:`ground_position`)
+        # image row (bottom edge) below which the last frame's silhouette is taken as cut off
+        # though the picture goes on: its lowest pixel is no foot (:meth:`ground_position`)
+        self._cut_row: float | None = None
         self._ground_u = 0.0  # and its column of the ground point
         self._prev_depth: float | None = None
         self._last_time: float | None = None
@@ -454,7 +462,10 @@ class Tracker:
         lowest point's offset from the root: that of a body standing at the tracked heading,
         moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's; and from the top
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
-        :func:`fuse_depths`. Where the feet are out of the picture, the top is ranged on only
+        :func:`fuse_depths`. Where the feet read further than the top by more than
+        ``DEPTH_AGREEMENT_M`` and the silhouette's size (:meth:`_size_depth`) sides with the
+        top, the lowest pixel is taken for no foot (legs the background model lost) and the
+        feet are not read. Where the feet are out of the picture, the top is ranged on only
         if it looks like a head (:func:`head_on_top`) and lies ``TOP_RANGE_RISE_M`` or more
         above or below the camera; on a fresh track, at the height of the subject standing
         upright (``RAISED_HAND_REACH`` of it for a raised hand). With no top to range on,
@@ -463,6 +474,7 @@ class Tracker:
         silhouette's median column, which does not depend on the pose estimate, so a wrong
         estimate cannot drag the alignment away.
         """
+        self._cut_row = None
         offset = self._contact_offset
         # how far the lowest point lies before or behind the root is what silhouettes tell
         # worst (a stride seen from the front); bound its say in the depth
@@ -480,6 +492,8 @@ class Tracker:
             g = self.cam.ground_point(foot)
             if np.all(np.isfinite(g)) and self._could_stand_at(g, rows[0]):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
+            elif not (mask[:, 0].any() or mask[:, -1].any()):
+                self._cut_row = float(foot[1])  # legs lost, not beyond the picture's side
         u_med = median_column(mask)
         top = self._top_height
         if from_feet is None:
@@ -493,6 +507,18 @@ class Tracker:
             if top is not None and abs(top - self.cam.center[1]) < TOP_RANGE_RISE_M:
                 top = None  # a camera near head height: the top's height error swamps its depth
         from_top = self._top_depth(mask, rows[0], top) if rows[0] > 1 and top is not None else None
+        if from_feet is not None and from_top is not None and from_feet - from_top > max(
+                DEPTH_AGREEMENT_M, from_top * TOP_HEIGHT_SD_M / abs(top - self.cam.center[1])):
+            # the feet read further than the top, by more than the top's height error
+            # makes of it: a hand raised over the head (the top reads near), or legs the
+            # background model lost (the lowest pixel is no foot and reads far); the
+            # silhouette's size tells which
+            self._cut_row = float(foot[1])  # legs or not, what lies below them is not scored
+            sized_at = self._size_depth(mask, u_med, self._depth)
+            if sized_at is not None and abs(math.log(from_top / sized_at)) < abs(math.log(from_feet / sized_at)):
+                from_feet = None
+            else:
+                self._cut_row = None
         sized = from_feet is None and from_top is None
         if sized:
             # feet out of the picture (walking up to the camera, a close webcam) and no top
@@ -711,12 +737,16 @@ class Tracker:
         some poses have a part (a raised or outstretched arm): making those free would favour
         them, and they are charged as background.
         """
-        if not mask[-1].any():
-            return None
         n = TRACK_RESOLUTION[1]
-        # canonical row y shows image row (y - t) / k; the image ends at n - 0.5
+        if self._cut_row is not None:
+            end = self._cut_row
+        elif mask[-1].any():
+            end = n - 0.5
+        else:
+            return None
+        # canonical row y shows image row (y - t) / k
         t = self._g0[1] - k * self.cam.project(G)[1]
-        below = np.arange(n) > t + (n - 0.5) * k
+        below = np.arange(n) > t + end * k
         return np.repeat(below[:, None], TRACK_RESOLUTION[0], axis=1) if below.any() else None
 
     # -- filter ----------------------------------------------------------------------
@@ -929,9 +959,10 @@ class Tracker:
         of a session that show the head on top (:func:`head_on_top`; people start upright)
         against the model's own standing silhouette, then frozen: a person does not change
         size, and a fixed factor keeps the BVH skeleton exact. Until such a frame comes,
-        every measurable frame counts; after ``SCALE_WAIT_FRAMES`` of them, all do.
+        every measurable frame counts; after ``SCALE_WAIT_FRAMES`` of them, all do. A frame
+        whose lowest pixel was taken for no foot (:meth:`ground_position`) is not measured.
         """
-        if len(self._heights) >= SCALE_FRAMES or self._model_height is None:
+        if len(self._heights) >= SCALE_FRAMES or self._model_height is None or self._cut_row is not None:
             return
         h = self._gauge(mask)
         if h is None:

@@ -822,3 +822,40 @@ def test_only_rows_below_the_picture_are_free(small_tree):
     assert not seen[:first, 0].any()  # the side beyond the picture: unseen, yet not free
     mask[-1] = False
     assert tr._below_picture(mask, G, k) is None
+
+
+def test_legs_the_background_model_lost_do_not_run_the_depth_away(small_tree, shared_mocap):
+    """Dark trousers before a dark background: from frame 10 the silhouette of a subject
+    walking on the spot ends at the hips. Its lowest pixel reads metres further than the
+    body; taken for no foot, the legs below it are not scored, the depth holds and the size
+    factor stays as the whole body read it (before, the depth ran off by 1.5 m in 20 frames)."""
+    body = get_body("M04")
+    cam, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 2 * 40, 2), shift=(0.0, 0.0), clip="07_01")
+    poses[:, [0, 2]] = 0.0
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    hips = cam.scaled(320, 240).project(contract_joints(forward_kinematics(body.skeleton, poses)[0])[:, [9, 12]]
+                                         .mean(axis=1))[:, 1]
+    for i in range(10, len(masks)):
+        masks[i, int(hips[i]) + 3:] = False
+    tr = Tracker(small_tree, cam)
+    err = np.array([cam.world_to_camera(tr.process_mask(m, i, i / 30).root)[2] - cam.world_to_camera(poses[i, :3])[2]
+                    for i, m in enumerate(masks)])
+    assert np.abs(err[10:]).max() < 0.25, np.round(err, 2)
+    assert abs(tr.size_factor - 1.0) < 0.08, tr.size_factor
+
+
+def test_feet_further_than_a_head_on_top_are_dropped_where_the_size_agrees_with_the_top(small_tree):
+    """Feet 2 m further than the top: the size, scored on the rows above the lowest pixel,
+    sides with the top, and the silhouette is taken as cut off there."""
+    tr = Tracker(small_tree, default_camera())
+    mask = np.zeros((240, 320), bool)
+    mask[60:175, 150:170] = True
+    tr._top_height = 1.7
+    tr._size_depth = lambda *a, **k: 3.0
+    tr.ground_position(mask)
+    assert tr._cut_row == 174.5
+    from_top = tr._reading
+    tr._size_depth = lambda *a, **k: 6.0  # the size sides with the feet: a hand raised over the head
+    tr.ground_position(mask)
+    assert tr._cut_row is None
+    assert tr._reading > from_top + 1.5

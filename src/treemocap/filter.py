@@ -9,7 +9,8 @@ Per frame (paper, eqs. 1-3, 8, 9):
   mocap, times ``m`` for joints of occluded parts (eq. 9), plus the level's cluster spread),
   and ``U`` a uniform mixture (weighted per node, e.g. towards facing the camera) that
   lets the filter start without initialisation and recover after a loss;
-* **likelihood** ``exp(-d^2 / (2 sigma^2))`` of the silhouette distance ``d`` (eq. 3);
+* **likelihood** ``exp(-d^2 / (2 sigma^2))`` of the silhouette distance ``d`` (eq. 3), from
+  the caller's callback (the tracker's sigma is relative to the frame's best distance);
 * coarse to fine: the whole top level is evaluated; only the children of nodes whose
   posterior is within a factor of the best (and among the best ``expand``) are evaluated at
   the next level. The bottom level's best nodes form the new posterior.
@@ -37,9 +38,6 @@ class FilterConfig:
 
     Attributes
     ----------
-    sigma : float
-        Likelihood standard deviation of the silhouette distance (eq. 3), in the
-        distance's units.
     uniform : float
         Weight ``eps`` of the uniform component of the prior.
     occlusion_factor : float
@@ -55,7 +53,6 @@ class FilterConfig:
         it by the time between frames).
     """
 
-    sigma: float = 0.05
     uniform: float = 0.05
     occlusion_factor: float = 5.0
     expand: tuple[int, int] = (24, 48)

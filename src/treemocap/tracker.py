@@ -137,6 +137,13 @@ FEET_WEIGHT = 0.5
 #: above the camera, times the depth. Feet read further than the top by more than that
 #: (and ``DEPTH_AGREEMENT_M``) may have been lost (:meth:`Tracker.ground_position`).
 TOP_HEIGHT_SD_M = 0.05
+#: A lowest pixel within this many pixels of the row where legs were lost in the last
+#: LOST_ROW_FRAMES frames or more in a row is no foot either, where there is no top to
+#: check it against (a desk's edge stays put while a hand goes up).
+LOST_ROW_PX = 2.0
+LOST_ROW_FRAMES = 10
+#: Height of the tallest subject, metres (see :meth:`Tracker.ground_position`).
+TALLEST_SUBJECT_M = 2.0
 #: Body parts the refinement swaps, by the joints whose angles move them (the spine carries
 #: the arms and head); a swap must lower the silhouette distance by this fraction.
 LIMBS: dict[str, tuple[str, ...]] = {
@@ -406,6 +413,8 @@ class Tracker:
         # image row (bottom edge) below which the last frame's silhouette is taken as cut off
         # though the picture goes on: its lowest pixel is no foot (:meth:`ground_position`)
         self._cut_row: float | None = None
+        # the last such row, and the frames in a row it lay there (when last counted)
+        self._lost_row, self._lost_frames, self._lost_at = 0.0, 0, -1
         self._ground_u = 0.0  # and its column of the ground point
         self._prev_depth: float | None = None
         self._last_time: float | None = None
@@ -463,9 +472,14 @@ class Tracker:
         moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's; and from the top
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
         :func:`fuse_depths`. Where the feet read further than the top by more than
-        ``DEPTH_AGREEMENT_M`` and the silhouette's size (:meth:`_size_depth`) sides with the
-        top, the lowest pixel is taken for no foot (legs the background model lost) and the
-        feet are not read. Where the feet are out of the picture, the top is ranged on only
+        ``DEPTH_AGREEMENT_M`` and than ``TOP_HEIGHT_SD_M`` makes of the top's reading, and the
+        silhouette's size (:meth:`_size_depth`, scored above the lowest pixel) sides with
+        the top, the lowest pixel is taken for no foot (legs the background model lost, or a
+        desk before them): the feet are not read and the rows below it are not scored
+        (:meth:`_below_picture`). On a fresh track, whose size is unknown, the feet are
+        checked so against the head of a ``TALLEST_SUBJECT_M`` subject; with no top to check
+        them against, a lowest pixel where legs were lost ``LOST_ROW_FRAMES`` frames in a
+        row is no foot either. Where the feet are out of the picture, the top is ranged on only
         if it looks like a head (:func:`head_on_top`) and lies ``TOP_RANGE_RISE_M`` or more
         above or below the camera; on a fresh track, at the height of the subject standing
         upright (``RAISED_HAND_REACH`` of it for a raised hand). With no top to range on,
@@ -496,6 +510,7 @@ class Tracker:
                 self._cut_row = float(foot[1])  # legs lost, not beyond the picture's side
         u_med = median_column(mask)
         top = self._top_height
+        fresh_check = False
         if from_feet is None:
             # with no feet to check it against, range on the top only where the silhouette's
             # top looks like a head too (the pose may not have followed a hand raised over it)
@@ -506,6 +521,12 @@ class Tracker:
                 top = None
             if top is not None and abs(top - self.cam.center[1]) < TOP_RANGE_RISE_M:
                 top = None  # a camera near head height: the top's height error swamps its depth
+        elif self._depth is None and top is None and not (mask[:, 0].any() or mask[:, -1].any()) \
+                and head_on_top(mask, self._z0 / self.cam.fx):
+            # a fresh track, the size unknown, the subject all in the picture's width: the
+            # feet are checked against the head of the tallest subject (only legs lost read
+            # further than that)
+            top, fresh_check = TALLEST_SUBJECT_M, True
         from_top = self._top_depth(mask, rows[0], top) if rows[0] > 1 and top is not None else None
         if from_feet is not None and from_top is not None and from_feet - from_top > max(
                 DEPTH_AGREEMENT_M, from_top * TOP_HEIGHT_SD_M / abs(top - self.cam.center[1])):
@@ -517,8 +538,24 @@ class Tracker:
             sized_at = self._size_depth(mask, u_med, self._depth)
             if sized_at is not None and abs(math.log(from_top / sized_at)) < abs(math.log(from_feet / sized_at)):
                 from_feet = None
+                if fresh_check:
+                    from_top = self._top_depth(mask, rows[0], self._standing_height)
             else:
                 self._cut_row = None
+        elif from_feet is not None and self._lost_frames >= LOST_ROW_FRAMES \
+                and abs(foot[1] - self._lost_row) <= LOST_ROW_PX:
+            # no top to check the feet against (a hand raised over the head), but the lowest
+            # pixel lies where legs were lost frame after frame: still no foot (a desk's edge)
+            from_feet = None
+            self._cut_row = float(foot[1])
+        if from_feet is not None:
+            self._lost_frames = 0
+            if fresh_check:
+                from_top = None  # the tallest subject's top was a check, no reading
+        elif self._cut_row is not None and self._lost_at != self._frame:
+            near = self._lost_frames > 0 and abs(self._cut_row - self._lost_row) <= LOST_ROW_PX
+            self._lost_frames = self._lost_frames + 1 if near else 1
+            self._lost_row, self._lost_at = self._cut_row, self._frame
         sized = from_feet is None and from_top is None
         if sized:
             # feet out of the picture (walking up to the camera, a close webcam) and no top
@@ -731,7 +768,9 @@ class Tracker:
 
     def _below_picture(self, mask: np.ndarray, G: np.ndarray, k: float) -> np.ndarray | None:
         """(240, 320) bool: the canonical rows that :meth:`canonical_mask` fills from below the
-        input image's bottom edge, where observed ``mask`` runs off it; else None.
+        input image's bottom edge, where observed ``mask`` runs off it, or from below the
+        row where the frame's silhouette was taken as cut off (:meth:`ground_position`);
+        else None.
 
         Every pose has its legs there, so they may cost nothing. Beyond the other edges only
         some poses have a part (a raised or outstretched arm): making those free would favour
@@ -817,6 +856,7 @@ class Tracker:
             if self._frames_lost > 3:
                 self.filter.reset()
                 self._facing = self._heading = None
+                self._lost_frames = 0
             return res
         self._frames_lost = 0
         if self.config.adapt_scale:

@@ -829,12 +829,8 @@ def test_legs_the_background_model_lost_do_not_run_the_depth_away(small_tree, sh
     walking on the spot ends at the hips. Its lowest pixel reads metres further than the
     body; taken for no foot, the legs below it are not scored, the depth holds and the size
     factor stays as the whole body read it (before, the depth ran off by 1.5 m in 20 frames)."""
-    body = get_body("M04")
-    cam, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 2 * 40, 2), shift=(0.0, 0.0), clip="07_01")
-    poses[:, [0, 2]] = 0.0
-    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
-    hips = cam.scaled(320, 240).project(contract_joints(forward_kinematics(body.skeleton, poses)[0])[:, [9, 12]]
-                                         .mean(axis=1))[:, 1]
+    cam, masks, poses, joints = _on_the_spot(shared_mocap, get_body("M04"))
+    hips = cam.scaled(320, 240).project(joints[:, [9, 12]].mean(axis=1))[:, 1]
     for i in range(10, len(masks)):
         masks[i, int(hips[i]) + 3:] = False
     tr = Tracker(small_tree, cam)
@@ -859,3 +855,47 @@ def test_feet_further_than_a_head_on_top_are_dropped_where_the_size_agrees_with_
     tr.ground_position(mask)
     assert tr._cut_row is None
     assert tr._reading > from_top + 1.5
+
+
+def _on_the_spot(shared_mocap, body):
+    """A walk on the spot (clip 07_01) 3 m before the default camera: camera, masks, poses, contract joints."""
+    cam, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 2 * 40, 2), shift=(0.0, 0.0), clip="07_01")
+    poses[:, [0, 2]] = 0.0
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    return cam, masks, poses, contract_joints(forward_kinematics(body.skeleton, poses)[0])
+
+
+def test_a_desk_hiding_the_legs_from_the_first_frame_is_no_floor(small_tree, shared_mocap, monkeypatch):
+    """The silhouette ends at knee height in every frame: on a fresh track its lowest pixel
+    reads further than even the tallest subject's head does, so it is no foot; the depth
+    comes from the head (the 1.70 m model's), and the size is left unmeasured."""
+    import treemocap.tracker as tracker
+
+    body = get_body("M04")
+    cam, masks, poses, joints = _on_the_spot(shared_mocap, body)
+    desk = int(cam.scaled(320, 240).project(joints[0, 10])[1])  # the left knee's row
+    masks[:, desk:] = False
+
+    def track() -> tuple[np.ndarray, float]:
+        tr = Tracker(small_tree, cam)
+        err = [cam.world_to_camera(tr.process_mask(m, i, i / 30).root)[2] - cam.world_to_camera(poses[i, :3])[2]
+               for i, m in enumerate(masks)]
+        return np.abs(err), tr.size_factor
+
+    err, size = track()
+    assert err.max() < 0.4 and np.median(err) < 0.15, np.round(err, 2)
+    assert size == 1.0
+    monkeypatch.setattr(tracker, "TALLEST_SUBJECT_M", 50.0)  # anyone could be that tall: the desk is the floor
+    err, size = track()
+    assert np.median(err) > 1.0 and size > 1.2, (np.round(err, 2), size)
+
+
+def test_a_tall_subject_on_a_fresh_track_stands_on_the_feet(small_tree, shared_mocap):
+    """A 1.85 m subject tracked with the 1.70 m model: the head reads nearer than the feet
+    at first, as legs lost would, but not nearer than a 2 m subject's would."""
+    cam, masks, poses, _ = _on_the_spot(shared_mocap, get_body("M10"))
+    tr = Tracker(small_tree, cam)
+    err = np.array([cam.world_to_camera(tr.process_mask(m, i, i / 30).root)[2] - cam.world_to_camera(poses[i, :3])[2]
+                    for i, m in enumerate(masks)])
+    assert np.abs(err).max() < 0.2, np.round(err, 2)
+    assert tr.size_factor > 1.04

@@ -501,12 +501,13 @@ class Tracker:
         if rows.size == 0:
             return None
         foot = foot_pixels(mask[None])[0]
+        at_side = at_picture_side(mask)
         from_feet = None
         if np.all(np.isfinite(foot)) and foot[1] < mask.shape[0] - 1.5:
             g = self.cam.ground_point(foot)
             if np.all(np.isfinite(g)) and self._could_stand_at(g, rows[0]):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
-            elif not (mask[:, 0].any() or mask[:, -1].any()):
+            elif not at_side:
                 self._cut_row = float(foot[1])  # legs lost, not beyond the picture's side
         u_med = median_column(mask)
         top = self._top_height
@@ -521,7 +522,7 @@ class Tracker:
                 top = None
             if top is not None and abs(top - self.cam.center[1]) < TOP_RANGE_RISE_M:
                 top = None  # a camera near head height: the top's height error swamps its depth
-        elif self._depth is None and top is None and not (mask[:, 0].any() or mask[:, -1].any()) \
+        elif self._depth is None and top is None and not at_side \
                 and head_on_top(mask, self._z0 / self.cam.fx):
             # a fresh track, the size unknown, the subject all in the picture's width: the
             # feet are checked against the head of the tallest subject (only legs lost read
@@ -862,7 +863,7 @@ class Tracker:
         if self.config.adapt_scale:
             self._measure_scale(mask)
         fresh = self.filter.nodes.size == 0
-        at_side = bool(mask[:, 0].any() or mask[:, -1].any())
+        at_side = at_picture_side(mask)
         if at_side and (fresh or self._entering > 0):
             self._entering = ENTERING_FRAMES
         else:
@@ -936,7 +937,7 @@ class Tracker:
         d_best = float(found["d2"][j])
         pose_i = int(self.tree.levels[2].rep[node])
         if cfg.adapt_girth and len(self._girth_samples) < GIRTH_FRAMES and self._girth_frame != self._frame \
-                and not (mask[0].any() or mask[:, 0].any() or mask[:, -1].any()):
+                and not (mask[0].any() or at_picture_side(mask)):
             self._girth_frame = self._frame  # a fresh track's first frame is tracked twice
             self._measure_girth(observed, node, off, TRACK_RESOLUTION[1] if below is None
                                 else int(np.argmax(below[:, 0])))
@@ -1564,6 +1565,11 @@ class HeightGauge:
             return None
         h = float((c + ((g - c) @ n) / denom * d)[1])
         return h if 0.3 < h < 3.0 else None
+
+
+def at_picture_side(mask: np.ndarray) -> bool:
+    """Whether silhouette ``mask`` (H, W) bool touches the picture's left or right edge."""
+    return bool(mask[:, 0].any() or mask[:, -1].any())
 
 
 def head_on_top(mask: np.ndarray, metres_per_px: float) -> bool:

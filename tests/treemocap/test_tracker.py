@@ -824,6 +824,22 @@ def test_only_rows_below_the_picture_are_free(small_tree):
     assert tr._below_picture(mask, G, k) is None
 
 
+def _on_the_spot(shared_mocap, body):
+    """A walk on the spot (clip 07_01) 3 m before the default camera: camera, masks, poses, contract joints."""
+    cam, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 2 * 40, 2), shift=(0.0, 0.0), clip="07_01")
+    poses[:, [0, 2]] = 0.0
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    return cam, masks, poses, contract_joints(forward_kinematics(body.skeleton, poses)[0])
+
+
+def _depth_errors(tree, cam, masks, poses) -> tuple[np.ndarray, Tracker]:
+    """Each frame's tracked root camera depth minus the true one, metres, and the tracker."""
+    tr = Tracker(tree, cam)
+    err = [cam.world_to_camera(tr.process_mask(m, i, i / 30).root)[2] - cam.world_to_camera(poses[i, :3])[2]
+           for i, m in enumerate(masks)]
+    return np.array(err), tr
+
+
 def test_legs_the_background_model_lost_do_not_run_the_depth_away(small_tree, shared_mocap):
     """Dark trousers before a dark background: from frame 10 the silhouette of a subject
     walking on the spot ends at the hips. Its lowest pixel reads metres further than the
@@ -833,9 +849,7 @@ def test_legs_the_background_model_lost_do_not_run_the_depth_away(small_tree, sh
     hips = cam.scaled(320, 240).project(joints[:, [9, 12]].mean(axis=1))[:, 1]
     for i in range(10, len(masks)):
         masks[i, int(hips[i]) + 3:] = False
-    tr = Tracker(small_tree, cam)
-    err = np.array([cam.world_to_camera(tr.process_mask(m, i, i / 30).root)[2] - cam.world_to_camera(poses[i, :3])[2]
-                    for i, m in enumerate(masks)])
+    err, tr = _depth_errors(small_tree, cam, masks, poses)
     assert np.abs(err[10:]).max() < 0.25, np.round(err, 2)
     assert abs(tr.size_factor - 1.0) < 0.08, tr.size_factor
 
@@ -857,14 +871,6 @@ def test_feet_further_than_a_head_on_top_are_dropped_where_the_size_agrees_with_
     assert tr._reading > from_top + 1.5
 
 
-def _on_the_spot(shared_mocap, body):
-    """A walk on the spot (clip 07_01) 3 m before the default camera: camera, masks, poses, contract joints."""
-    cam, _, _, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 2 * 40, 2), shift=(0.0, 0.0), clip="07_01")
-    poses[:, [0, 2]] = 0.0
-    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
-    return cam, masks, poses, contract_joints(forward_kinematics(body.skeleton, poses)[0])
-
-
 def test_a_desk_hiding_the_legs_from_the_first_frame_is_no_floor(small_tree, shared_mocap, monkeypatch):
     """The silhouette ends at knee height in every frame: on a fresh track its lowest pixel
     reads further than even the tallest subject's head does, so it is no foot; the depth
@@ -876,26 +882,35 @@ def test_a_desk_hiding_the_legs_from_the_first_frame_is_no_floor(small_tree, sha
     desk = int(cam.scaled(320, 240).project(joints[0, 10])[1])  # the left knee's row
     masks[:, desk:] = False
 
-    def track() -> tuple[np.ndarray, float]:
-        tr = Tracker(small_tree, cam)
-        err = [cam.world_to_camera(tr.process_mask(m, i, i / 30).root)[2] - cam.world_to_camera(poses[i, :3])[2]
-               for i, m in enumerate(masks)]
-        return np.abs(err), tr.size_factor
-
-    err, size = track()
-    assert err.max() < 0.4 and np.median(err) < 0.15, np.round(err, 2)
-    assert size == 1.0
+    err, tr = _depth_errors(small_tree, cam, masks, poses)
+    assert np.abs(err).max() < 0.4 and np.median(np.abs(err)) < 0.15, np.round(err, 2)
+    assert tr.size_factor == 1.0
     monkeypatch.setattr(tracker, "TALLEST_SUBJECT_M", 50.0)  # anyone could be that tall: the desk is the floor
-    err, size = track()
-    assert np.median(err) > 1.0 and size > 1.2, (np.round(err, 2), size)
+    err, tr = _depth_errors(small_tree, cam, masks, poses)
+    assert np.median(err) > 1.0 and tr.size_factor > 1.2, (np.round(err, 2), tr.size_factor)
 
 
 def test_a_tall_subject_on_a_fresh_track_stands_on_the_feet(small_tree, shared_mocap):
     """A 1.85 m subject tracked with the 1.70 m model: the head reads nearer than the feet
     at first, as legs lost would, but not nearer than a 2 m subject's would."""
     cam, masks, poses, _ = _on_the_spot(shared_mocap, get_body("M10"))
-    tr = Tracker(small_tree, cam)
-    err = np.array([cam.world_to_camera(tr.process_mask(m, i, i / 30).root)[2] - cam.world_to_camera(poses[i, :3])[2]
-                    for i, m in enumerate(masks)])
+    err, tr = _depth_errors(small_tree, cam, masks, poses)
     assert np.abs(err).max() < 0.2, np.round(err, 2)
     assert tr.size_factor > 1.04
+
+
+def test_a_lowest_pixel_where_legs_were_lost_frame_after_frame_stays_no_foot(small_tree):
+    """With no top to check them against (a hand over the head), feet at the row where legs
+    were lost LOST_ROW_FRAMES frames in a row are no foot; one frame fewer, they are read."""
+    from treemocap.tracker import LOST_ROW_FRAMES
+
+    tr = Tracker(small_tree, default_camera())
+    mask = np.zeros((240, 320), bool)
+    mask[60:175, 150:170] = True
+    tr._depth, tr._top_height = 3.0, None
+    tr._lost_row, tr._lost_frames = 175.0, LOST_ROW_FRAMES - 1
+    tr.ground_position(mask)
+    assert tr._cut_row is None and tr._lost_frames == 0
+    tr._lost_row, tr._lost_frames = 175.0, LOST_ROW_FRAMES
+    tr.ground_position(mask)
+    assert tr._cut_row == 174.5 and tr._lost_frames == LOST_ROW_FRAMES + 1

@@ -18,7 +18,7 @@ from .camera import Camera, default_camera
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
 from .tracker import FrameResult, LagSmoother, Tracker, TrackerConfig, estimate_height
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree
-from .video import VideoWriter, is_camera, iter_frames, open_source, read_background, to_bgr
+from .video import VideoWriter, is_camera, iter_frames, open_source, person_mask, read_background, to_bgr
 
 log = logging.getLogger(__name__)
 
@@ -124,9 +124,9 @@ def _same_file(a: str | None, b: str | None) -> bool:
         return False
 
 
-def _mask_of(frame: np.ndarray) -> np.ndarray:
-    m = frame if frame.ndim == 2 else frame.max(axis=2)
-    return cv2.resize((m > 0).astype(np.uint8) * 255, TRACK_RESOLUTION, interpolation=cv2.INTER_AREA) > 127
+def _mask_of(frame: np.ndarray, source: str) -> np.ndarray:
+    m = person_mask(frame, source=source)
+    return cv2.resize(m.astype(np.uint8) * 255, TRACK_RESOLUTION, interpolation=cv2.INTER_AREA) > 127
 
 
 class _Display:
@@ -221,7 +221,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
         if frame.shape[:2] != (h, w):
             raise ValueError(f"{job.input}: frame {idx} is {frame.shape[1]}x{frame.shape[0]}, expected {w}x{h}")
         if job.silhouettes:
-            return _mask_of(frame), None
+            return _mask_of(frame, f"{job.input} frame {idx}"), None
         return bg.segment(shrink_to_track(to_bgr(frame, source=f"{job.input} frame {idx}")))
 
     def masks_of(frame: np.ndarray, idx: int) -> np.ndarray:

@@ -214,6 +214,40 @@ def to_bgr(frame: np.ndarray, *, source: str = "frame") -> np.ndarray:
     raise ValueError(f"{source}: unsupported frame shape {frame.shape}")
 
 
+
+def person_mask(frame: np.ndarray, *, source: str = "frame") -> np.ndarray:
+    """The person in a frame of a silhouette input (``track --silhouettes``).
+
+    A frame of two values (0 and one other, as a binary mask is saved) shows the person
+    wherever it is non-zero. Any other frame is a mask that went through lossy compression
+    (an MP4 or JPEG of a binary mask rings up to a few pixels around the outline, which read
+    non-zero would thicken the silhouette) or a soft mask (a segmentation network's
+    probabilities): the person is where it is over half the range of its type. Colour
+    channels count by their brightest; an alpha channel that is not constant is the mask.
+
+    Parameters
+    ----------
+    frame : (H, W) or (H, W, 3 or 4) uint8 or uint16 ndarray
+    source : str
+        Names the frame in errors.
+
+    Returns
+    -------
+    (H, W) bool ndarray
+    """
+    if frame.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"{source}: expected 8- or 16-bit masks, got {frame.dtype}")
+    if frame.ndim == 3 and frame.shape[2] == 4:
+        alpha = frame[:, :, 3]
+        frame = alpha if alpha.min() != alpha.max() else frame[:, :, :3]
+    if frame.ndim == 3 and frame.shape[2] in (1, 3):
+        frame = frame.max(axis=2)
+    if frame.ndim != 2:
+        raise ValueError(f"{source}: unsupported mask shape {frame.shape}")
+    top = frame.max()
+    if frame.min() == 0 and ((frame == 0) | (frame == top)).all():
+        return frame > 0
+    return frame > np.iinfo(frame.dtype).max // 2
 @dataclass
 class VideoWriter:
     """An mp4 writer opened on the first frame."""

@@ -183,6 +183,27 @@ def test_lines_survive_an_injected_failure(scene, tmp_path, tiny_mocap, monkeypa
     assert (tmp_path / "p.bvh").exists()
 
 
+def test_silhouettes_from_a_lossy_video_track_as_the_png_masks(scene, tmp_path, tiny_mocap):
+    pngs = sorted((scene.path / "masks").iterdir())
+    video = tmp_path / "masks.avi"
+    first = cv2.imread(str(pngs[0]))
+    vw = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30, first.shape[1::-1])
+    for p in pngs:
+        vw.write(cv2.imread(str(p)))
+    vw.release()
+    joints = []
+    for inp in (scene.path / "masks", video):
+        out = tmp_path / f"{inp.stem}.jsonl"
+        res = runner.invoke(app, ["track", str(inp), "--silhouettes", "--camera", str(scene.path / "camera.json"),
+                                  "--body", "M04", "--out", str(out), "--mocap", str(tiny_mocap), "--fps", "30"])
+        assert res.exit_code == 0, res.output
+        lines = [json.loads(l) for l in out.read_text().splitlines()]
+        joints.append(np.array([list(l["joints_3d"].values()) for l in lines if l["joints_3d"]]))
+    assert joints[0].shape == joints[1].shape
+    # read non-zero, the video's ringing thickens the silhouette: 78 mm apart
+    assert np.linalg.norm(joints[0] - joints[1], axis=2).mean() < 0.03
+
+
 def test_silhouettes_input_and_person_leaving(scene, tmp_path, tiny_mocap):
     masks = tmp_path / "masks"
     shutil.copytree(scene.path / "masks", masks)

@@ -3,8 +3,10 @@
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from treemocap.video import read_background
+from treemocap.video import person_mask, read_background
 
 
 @pytest.fixture()
@@ -34,3 +36,47 @@ def test_background_frames_spread_over_a_longer_source(numbered):
 def test_background_frames_bad_limit(numbered):
     with pytest.raises(ValueError, match="limit"):
         read_background(numbered, limit=0)
+
+
+def _disc(h=120, w=160, r=30) -> np.ndarray:
+    yy, xx = np.mgrid[:h, :w]
+    return (yy - h // 2) ** 2 + (xx - w // 2) ** 2 <= r * r
+
+
+@given(value=st.integers(1, 255), channels=st.sampled_from([0, 3, 4]))
+@settings(max_examples=30, deadline=None)
+def test_a_binary_mask_is_its_non_zero_pixels(value, channels):
+    truth = _disc()
+    m = truth.astype(np.uint8) * np.uint8(value)
+    if channels:
+        m = np.dstack([m] * 3 + ([np.full_like(m, 255)] if channels == 4 else []))
+    assert np.array_equal(person_mask(m), truth)
+
+
+def test_a_mask_through_a_lossy_video_keeps_its_outline(tmp_path):
+    truth = _disc()
+    path = tmp_path / "m.avi"
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, truth.shape[::-1])
+    for _ in range(3):
+        vw.write(cv2.cvtColor(truth.astype(np.uint8) * 255, cv2.COLOR_GRAY2BGR))
+    vw.release()
+    cap = cv2.VideoCapture(str(path))
+    ok, frame = cap.read()
+    cap.release()
+    assert ok
+    assert ((frame.max(axis=2) > 0) & ~truth).sum() > 50  # the ringing, read non-zero
+    got = person_mask(frame)
+    assert (got != truth).sum() <= 2 * np.pi * 30 * 0.1  # within a pixel on a tenth of the outline
+
+
+def test_soft_masks_alpha_masks_and_16_bit_masks():
+    truth = _disc()
+    soft = np.where(truth, 200, 40).astype(np.uint8)  # probabilities 0.78 and 0.16
+    assert np.array_equal(person_mask(soft), truth)
+    rgba = np.dstack([np.full(truth.shape, 255, np.uint8)] * 3 + [truth.astype(np.uint8) * 255])
+    assert np.array_equal(person_mask(rgba), truth)
+    deep = np.where(truth, 60000, 900).astype(np.uint16)
+    assert np.array_equal(person_mask(deep), truth)
+    assert not person_mask(np.zeros((4, 4), np.uint8)).any()
+    with pytest.raises(ValueError, match="frame 7: expected 8- or 16-bit masks"):
+        person_mask(truth.astype(np.float32), source="frame 7")

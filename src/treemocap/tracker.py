@@ -471,45 +471,71 @@ class Tracker:
         lowest point's offset from the root: that of a body standing at the tracked heading,
         moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's; and from the top
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
-        :func:`fuse_depths`. Where the feet read further than the top by more than
-        ``DEPTH_AGREEMENT_M`` and than ``TOP_HEIGHT_SD_M`` makes of the top's reading, and the
-        silhouette's size (:meth:`_size_depth`, scored above the lowest pixel) sides with
-        the top, the lowest pixel is taken for no foot (legs the background model lost, or a
-        desk before them): the feet are not read and the rows below it are not scored
-        (:meth:`_below_picture`). On a fresh track, whose size is unknown, the feet are
-        checked so against the head of a ``TALLEST_SUBJECT_M`` subject; with no top to check
-        them against, a lowest pixel where legs were lost ``LOST_ROW_FRAMES`` frames in a
-        row is no foot either. Where the feet are out of the picture, the top is ranged on only
-        if it looks like a head (:func:`head_on_top`) and lies ``TOP_RANGE_RISE_M`` or more
-        above or below the camera; on a fresh track, at the height of the subject standing
-        upright (``RAISED_HAND_REACH`` of it for a raised hand). With no top to range on,
-        :meth:`_size_depth` tells, over the whole range of depths on a fresh track. When
-        nothing can be read the last depth is kept. The lateral position is the
-        silhouette's median column, which does not depend on the pose estimate, so a wrong
-        estimate cannot drag the alignment away.
+        :func:`fuse_depths`; which of them count is :meth:`_feet_and_top`'s. With no top to
+        range on, :meth:`_size_depth` tells, over the whole range of depths on a fresh track.
+        The held depth follows the readings (:meth:`_held_depth`); when nothing can be read
+        the last depth is kept. The lateral position is the silhouette's median column,
+        which does not depend on the pose estimate, so a wrong estimate cannot drag the
+        alignment away.
         """
         self._cut_row = None
+        rows = np.flatnonzero(mask.any(axis=1))
+        if rows.size == 0:
+            return None
+        foot = foot_pixels(mask[None])[0]
+        u_med = median_column(mask)
+        from_feet, from_top = self._feet_and_top(mask, rows[0], foot, u_med)
+        sized = from_feet is None and from_top is None
+        if sized:
+            # feet out of the picture (walking up to the camera, a close webcam) and no top
+            # to range on (out of it too, a raised hand, or level with the camera): the
+            # silhouette's size tells
+            from_top = self._size_depth(mask, u_med, self._depth)
+        depth = fuse_depths(from_feet, from_top)
+        self._reading = depth if depth is not None and MIN_DEPTH_M < depth < 50 else None
+        self._ground_u = u_med
+        depth = self._held_depth(self._reading, sized)
+        if depth is None:
+            return None
+        G = self._ground_at(depth, u_med)
+        if G is None:
+            return None
+        self._depth = float(self.cam.world_to_camera(G)[2])
+        return G, self._depth / self._z0
+
+    def _feet_and_top(self, mask: np.ndarray, top_row: int, foot: np.ndarray,
+                      u_med: float) -> tuple[float | None, float | None]:
+        """The depth readings (camera depth, metres, or None) from the feet and from the top.
+
+        Where the feet read further than the top by more than ``DEPTH_AGREEMENT_M`` and than
+        ``TOP_HEIGHT_SD_M`` makes of the top's reading, and the silhouette's size
+        (:meth:`_size_depth`, scored above the lowest pixel) sides with the top, the lowest
+        pixel ``foot`` (u, v) is taken for no foot (legs the background model lost, or a
+        desk before them): the feet are not read and ``_cut_row`` is set, so the rows below
+        it are not scored (:meth:`_below_picture`). On a fresh track, whose size is unknown,
+        the feet are checked so against the head of a ``TALLEST_SUBJECT_M`` subject; with no
+        top to check them against, a lowest pixel where legs were lost ``LOST_ROW_FRAMES``
+        frames in a row is no foot either. Where the feet are out of the picture, the top is
+        ranged on only if it looks like a head (:func:`head_on_top`) and lies
+        ``TOP_RANGE_RISE_M`` or more above or below the camera; on a fresh track, at the
+        height of the subject standing upright (``RAISED_HAND_REACH`` of it for a raised
+        hand).
+        """
         offset = self._contact_offset
         # how far the lowest point lies before or behind the root is what silhouettes tell
         # worst (a stride seen from the front); bound its say in the depth
         view = self._view
         along = float(offset @ view)
         typical = self._typical_contact()
-        lo, hi = typical - CONTACT_DEPTH_M, typical + CONTACT_DEPTH_M
-        offset = offset + (np.clip(along, lo, hi) - along) * view
-        rows = np.flatnonzero(mask.any(axis=1))
-        if rows.size == 0:
-            return None
-        foot = foot_pixels(mask[None])[0]
+        offset = offset + (np.clip(along, typical - CONTACT_DEPTH_M, typical + CONTACT_DEPTH_M) - along) * view
         at_side = at_picture_side(mask)
         from_feet = None
         if np.all(np.isfinite(foot)) and foot[1] < mask.shape[0] - 1.5:
             g = self.cam.ground_point(foot)
-            if np.all(np.isfinite(g)) and self._could_stand_at(g, rows[0]):
+            if np.all(np.isfinite(g)) and self._could_stand_at(g, top_row):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
             elif not at_side:
                 self._cut_row = float(foot[1])  # legs lost, not beyond the picture's side
-        u_med = median_column(mask)
         top = self._top_height
         fresh_check = False
         if from_feet is None:
@@ -528,7 +554,7 @@ class Tracker:
             # feet are checked against the head of the tallest subject (only legs lost read
             # further than that)
             top, fresh_check = TALLEST_SUBJECT_M, True
-        from_top = self._top_depth(mask, rows[0], top) if rows[0] > 1 and top is not None else None
+        from_top = self._top_depth(mask, top_row, top) if top_row > 1 and top is not None else None
         if from_feet is not None and from_top is not None and from_feet - from_top > max(
                 DEPTH_AGREEMENT_M, from_top * TOP_HEIGHT_SD_M / abs(top - self.cam.center[1])):
             # the feet read further than the top, by more than the top's height error
@@ -540,7 +566,7 @@ class Tracker:
             if sized_at is not None and abs(math.log(from_top / sized_at)) < abs(math.log(from_feet / sized_at)):
                 from_feet = None
                 if fresh_check:
-                    from_top = self._top_depth(mask, rows[0], self._standing_height)
+                    from_top = self._top_depth(mask, top_row, self._standing_height)
             else:
                 self._cut_row = None
         elif from_feet is not None and self._lost_frames >= LOST_ROW_FRAMES \
@@ -557,42 +583,32 @@ class Tracker:
             near = self._lost_frames > 0 and abs(self._cut_row - self._lost_row) <= LOST_ROW_PX
             self._lost_frames = self._lost_frames + 1 if near else 1
             self._lost_row, self._lost_at = self._cut_row, self._frame
-        sized = from_feet is None and from_top is None
-        if sized:
-            # feet out of the picture (walking up to the camera, a close webcam) and no top
-            # to range on (out of it too, a raised hand, or level with the camera): the
-            # silhouette's size tells
-            from_top = self._size_depth(mask, u_med, self._depth)
-        depth = fuse_depths(from_feet, from_top)
-        self._reading = depth if depth is not None and MIN_DEPTH_M < depth < 50 else None
-        self._ground_u = u_med
-        if self._reading is None:
-            depth = self._depth
-        elif self._relock(depth) or self._entering > 0:
-            pass  # the held depth is wrong, or comes from a person entering: take the reading
-        elif self._depth is not None:
-            # The recent readings' line follows a subject walking towards or away without
-            # lag, and a foot lost by the background model, which moves the lowest pixel
-            # up and reads far, does not bend it; the size's reading is taken around the
-            # held depth and would follow it, so it is only smoothed in. No reading moves
-            # the subject faster than a person runs.
-            since = self._window_start
-            recent = np.array([tz for tz in self._readings.values() if tz[0] > since])
-            if not sized and 2 * len(recent) * self._dt >= DEPTH_WINDOW_S:
-                t = recent[:, 0] - self._clock
-                target = local_depth(t, recent[:, 1], np.exp(-0.5 * (t / DEPTH_WINDOW_S) ** 2))
-            else:
-                rate = DEPTH_SMOOTHING if depth < self._depth else DEPTH_SMOOTHING_AWAY
-                target = self._depth + rate * (depth - self._depth)
-            limit = (MAX_SIZED_SPEED_M_S if sized else MAX_SPEED_M_S) * self._dt
-            depth = self._depth + float(np.clip(target - self._depth, -limit, limit))
-        if depth is None:
-            return None
-        G = self._ground_at(depth, u_med)
-        if G is None:
-            return None
-        self._depth = float(self.cam.world_to_camera(G)[2])
-        return G, self._depth / self._z0
+        return from_feet, from_top
+
+    def _held_depth(self, reading: float | None, sized: bool) -> float | None:
+        """The subject's camera depth, metres, after this frame's ``reading`` (None: keep the held one).
+
+        ``sized``: the reading came from the silhouette's size alone.
+        """
+        if reading is None:
+            return self._depth
+        if self._relock(reading) or self._entering > 0 or self._depth is None:
+            return reading  # the held depth is wrong, or comes from a person entering: take the reading
+        # The recent readings' line follows a subject walking towards or away without lag,
+        # and a foot lost by the background model, which moves the lowest pixel up and reads
+        # far, does not bend it; the size's reading is taken around the held depth and would
+        # follow it, so it is only smoothed in. No reading moves the subject faster than a
+        # person runs.
+        since = self._window_start
+        recent = np.array([tz for tz in self._readings.values() if tz[0] > since])
+        if not sized and 2 * len(recent) * self._dt >= DEPTH_WINDOW_S:
+            t = recent[:, 0] - self._clock
+            target = local_depth(t, recent[:, 1], np.exp(-0.5 * (t / DEPTH_WINDOW_S) ** 2))
+        else:
+            rate = DEPTH_SMOOTHING if reading < self._depth else DEPTH_SMOOTHING_AWAY
+            target = self._depth + rate * (reading - self._depth)
+        limit = (MAX_SIZED_SPEED_M_S if sized else MAX_SPEED_M_S) * self._dt
+        return self._depth + float(np.clip(target - self._depth, -limit, limit))
 
     @property
     def _standing_height(self) -> float:

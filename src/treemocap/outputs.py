@@ -31,6 +31,8 @@ def pose_record(result) -> dict:
     rec = {"frame": int(result.frame), "time_s": _r(result.time_s, 4)}
     if result.joints_3d is None:
         rec.update(joints_3d=None, joints_2d=None, root=None, occluded=[])
+        if result.unfit:  # a silhouette was seen, but no pose fits it
+            rec["distance"] = _r(result.distance, 5)
     else:
         rec["joints_3d"] = {n: [_r(v, 4) for v in p] for n, p in zip(CONTRACT_NAMES, result.joints_3d)}
         rec["joints_2d"] = {n: [_r(v, 2) for v in p] for n, p in zip(CONTRACT_NAMES, result.joints_2d)}

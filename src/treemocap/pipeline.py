@@ -241,18 +241,19 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     overlay = VideoWriter(Path(job.overlay), fps) if job.overlay else None
     display = _Display() if job.show else None
     ms: dict[str, list[float]] = {"capture": [], "silhouette": [], "pose": [], "total": []}
-    n_frames = n_tracked = 0
+    n_frames = n_tracked = n_unfit = 0
     t_prev = time.perf_counter()
     closed = False  # the live window
 
     def emit(res: FrameResult, frame: np.ndarray | None) -> bool:
         """Write one result to every output; False when the live window was closed."""
-        nonlocal n_frames, n_tracked, t_prev, closed
+        nonlocal n_frames, n_tracked, n_unfit, t_prev, closed
         out.write(res)
         if bvh:
             bvh.add(res.pose, res.scale)
         n_frames += 1
         n_tracked += res.joints_3d is not None
+        n_unfit += res.unfit
         if on_frame:
             on_frame(res)
         if frame is not None:
@@ -312,6 +313,9 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             if display:
                 display.close()
             src.release()
+    if n_unfit:
+        log.warning("%d of %d frames showed a silhouette that no pose fits (written with no person): is the "
+                    "background that of this video, and did the camera or the light stay still?", n_unfit, n_frames)
     told = job.body or (job.subject and job.subject.strip().lower() != "auto")
     if done and n_tracked and not told and job.tracker.adapt_scale and not tracker.size_measured:
         log.warning("the subject's height never showed whole in the picture: distances assume the %.2f m "

@@ -88,6 +88,13 @@ SCALE_WAIT_FRAMES = 90
 HEAD_DEPTH_M = 0.12
 #: Nearest camera depth of the subject's ground point, metres (the body stays in front of the camera).
 MIN_DEPTH_M = 1.0
+#: A silhouette no pose fits closer than this (bottom-level distance) shows no person: a
+#: background that is not the video's, a moved camera or a light switched on make most of
+#: the picture foreground (0.93 for a wrong background). The bench's worst tracked frame, a
+#: runner half in the picture, scores 0.42.
+MAX_FIT_DISTANCE = 0.6
+#: Arrays of the tracker larger than this are constant tables, not per-frame state.
+STATE_MAX_SIZE = 64
 HAND_SPAN_M = 0.14
 #: Height of a hand raised over the head, as a fraction of the standing height (a fresh
 #: track with the feet out of the picture ranges on it where the top is not a head).
@@ -369,6 +376,7 @@ class FrameResult:
     node: int = -1
     distance: float = float("nan")
     spread_m: float = float("nan")
+    unfit: bool = False  # a silhouette was seen but no pose fits it (:data:`MAX_FIT_DISTANCE`)
     mask: np.ndarray | None = None  # (240, 320) bool observed silhouette
     ms: dict = field(default_factory=dict)
     # set with the pose by the tracker (the reading may stay None):
@@ -863,19 +871,11 @@ class Tracker:
         self._last_time = time_s
         self._clock += self._dt
         self._prev_depth = self._depth
+        before = self._state()
         area = mask.mean()
         gp = self.ground_position(mask) if area >= self.config.min_area else None
         if gp is None:
-            self._frames_lost += 1
-            if self._smoother is not None:
-                self._smoother.reset()
-            self.filter.widen(2.0)
-            if self._frames_lost > 3:
-                self.filter.reset()
-                self._facing = self._heading = None
-                self._lost_frames = 0
-            return res
-        self._frames_lost = 0
+            return self._lost(res)
         if self.config.adapt_scale:
             self._measure_scale(mask)
         fresh = self.filter.nodes.size == 0
@@ -892,6 +892,11 @@ class Tracker:
             gp = self.ground_position(mask)
             if gp is not None:
                 res = self._track(FrameResult(frame, time_s, mask=mask), mask, unsure, *gp)
+        if res.distance > MAX_FIT_DISTANCE:
+            # no person: undo what the frame measured (depth, size, girth, the posterior)
+            self._restore(before)
+            return self._lost(FrameResult(frame, time_s, mask=mask, distance=res.distance, unfit=True))
+        self._frames_lost = 0
         if res.pose is not None and self._depth is not None:
             res.depth_m = self._depth
             res.depth_reading_m = None if self._entering > 0 else self._reading
@@ -899,6 +904,32 @@ class Tracker:
             res.depth_axis = self._ground_at(self._depth + 1.0, u) - self._ground_at(self._depth, u)
         if self._smoother is not None and res.pose is not None:
             self.report(res, self._smoother(res.pose, time_s))
+        return res
+
+    def _state(self) -> dict:
+        """What a frame may change of the track: every attribute but the large constant tables
+        (arrays of over :data:`STATE_MAX_SIZE` values), containers copied, and the posterior."""
+        state = {k: v.copy() if isinstance(v, (list, dict, np.ndarray)) else v for k, v in vars(self).items()
+                 if not (isinstance(v, np.ndarray) and v.size > STATE_MAX_SIZE)}
+        state["filter posterior"] = (self.filter.nodes, self.filter.log_w)
+        return state
+
+    def _restore(self, state: dict) -> None:
+        """Put the track back as :meth:`_state` found it."""
+        state = dict(state)
+        self.filter.nodes, self.filter.log_w = state.pop("filter posterior")
+        vars(self).update(state)
+
+    def _lost(self, res: FrameResult) -> FrameResult:
+        """``res`` as a frame with no person; after more than 3 in a row the track starts afresh."""
+        self._frames_lost += 1
+        if self._smoother is not None:
+            self._smoother.reset()
+        self.filter.widen(2.0)
+        if self._frames_lost > 3:
+            self.filter.reset()
+            self._facing = self._heading = None
+            self._lost_frames = 0
         return res
 
     @property

@@ -286,6 +286,23 @@ def test_feet_out_of_the_picture_warns_that_the_size_is_assumed(scene, tmp_path,
     assert "--subject height" in caplog.text
 
 
+def test_a_background_of_another_scene_gives_no_person_and_a_warning(scene, tmp_path, tiny_mocap, caplog):
+    """Against the wrong empty scene most of every frame is foreground, which no pose fits."""
+    cap = cv2.VideoCapture(str(scene.background))
+    ok, frame = cap.read()
+    cap.release()
+    assert ok
+    wrong = tmp_path / "wrong.png"
+    cv2.imwrite(str(wrong), 255 - frame)
+    out = tmp_path / "w.jsonl"
+    res = runner.invoke(app, ["track", str(scene.video), "--background", str(wrong), "--body", "M04",
+                              "--camera", str(scene.path / "camera.json"), "--out", str(out), "--mocap", str(tiny_mocap)])
+    assert res.exit_code == 0, res.output
+    lines = [json.loads(l) for l in out.read_text().splitlines()]
+    assert len(lines) == 20 and all(l["joints_3d"] is None and l["distance"] > 0.6 for l in lines)
+    assert "20 of 20 frames showed a silhouette that no pose fits" in caplog.text
+
+
 @pytest.mark.parametrize("source", ["empty", "input", "first"])
 def test_background_frames_that_may_show_the_subject_get_the_robust_fit(scene, tmp_path, tiny_mocap, monkeypatch,
                                                                         source):

@@ -8,7 +8,7 @@ from treemocap.camera import Camera, default_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
-from treemocap.tracker import (GIRTH_FRAMES, RELOCK_FRAMES, SHADOW_REACH_M, SIDEWAYS_MIN_PX, Tracker, TrackerConfig,
+from treemocap.tracker import (GIRTH_FRAMES, MAX_FIT_DISTANCE, RELOCK_FRAMES, SHADOW_REACH_M, SIDEWAYS_MIN_PX, Tracker, TrackerConfig,
                                contact_by_heading, estimate_height, median_column, occluded_mask, sideways)
 
 
@@ -51,6 +51,20 @@ def test_recovers_after_the_person_is_hidden(small_tree, shared_mocap):
     err = np.array(err)
     assert np.isnan(err[10:20]).all()
     assert np.nanmin(err[20:25]) < 0.10
+
+
+def test_a_silhouette_no_pose_fits_is_no_person_and_the_track_goes_on(small_tree, shared_mocap):
+    body = get_body("M04")
+    cam, masks, truth, _ = _sequence(shared_mocap, body)
+    masks = masks.copy()
+    masks[10:13] = True  # the whole picture foreground: a light switched on, a moved camera
+    masks[13, 20:220, 10:310] = True
+    tr = Tracker(small_tree, cam)
+    res = [tr.process_mask(m, i, i / 30) for i, m in enumerate(masks)]
+    assert all(r.unfit and r.joints_3d is None and r.distance > MAX_FIT_DISTANCE for r in res[10:14])
+    assert not any(r.unfit for r in res[:10] + res[14:])
+    err = [np.linalg.norm(r.joints_3d - t, axis=1).mean() for r, t in zip(res[14:], truth[14:])]
+    assert min(err[:5]) < 0.10 and np.mean(err) < 0.12
 
 
 def test_plain_dynamics_and_distances_run(small_tree, shared_mocap):

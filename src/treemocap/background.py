@@ -48,6 +48,14 @@ channel gains are the medians of ``channel / mean channel`` over the non-dark pi
 grid (the person is a minority there too), divided by their mean; where one differs from 1
 by more than :data:`WHITE_BALANCE_MIN` the frame is divided by them before the tests.
 
+Camera shake: a camera held in the hand, or on a laptop's wobbling lid, moves the picture by
+pixels against the background it was fitted to, and every textured edge turns foreground
+(a wander of 2 px at 320x240 took the bench's `mixed` from 78 to 214 mm). Each frame's shift
+is measured by phase correlation of its intensity against the background's, with the last
+frame's person (grown by :data:`SHAKE_PERSON_MARGIN_PX`) filled flat, and undone when it is
+:data:`MIN_SHAKE_PX` or more; the strip the shift brings in from beyond
+the picture is background.
+
 Clean-up (:func:`clean_mask`): morphological opening then closing with elliptic kernels, keep
 the largest 8-connected component and any others of at least ``keep_fraction`` of its area,
 and those the unsure pixels (see :meth:`BackgroundModel.segment`) join to the largest unless
@@ -82,6 +90,13 @@ ROBUST_OUTLIER_SD = 6.0
 #: Fewer background frames than this are fitted without leaving samples out (a median of
 #: one or two frames tells nothing of which is the odd one).
 MIN_ROBUST_FRAMES = 3
+#: Camera shake (:meth:`BackgroundModel.segment`): the picture's shift against the background
+#: is undone from this many pixels (a still camera's frames, the last person left out, read
+#: at most 0.44 px on the bench's `mixed`) up to this fraction of the picture's width.
+MIN_SHAKE_PX = 0.6
+MAX_SHAKE_FRACTION = 0.1
+#: Pixels around the last frame's person left out of the shift's estimate.
+SHAKE_PERSON_MARGIN_PX = 7
 
 
 @dataclass(frozen=True)
@@ -146,6 +161,8 @@ class BackgroundConfig:
         for frames that may show the subject (the first frames of a video, or a video of the
         subject moving about given as its own background): someone passing through leaves
         no trace where a pixel shows the background in more than half of them.
+    steady : bool
+        Undo camera shake in :meth:`BackgroundModel.segment` (see *Camera shake*).
     """
 
     chroma_threshold: float = 5.0
@@ -168,6 +185,7 @@ class BackgroundConfig:
     texture_radius: int = 2
     texture_snr: float = 3.0
     fit_outlier_sd: float = math.inf
+    steady: bool = True
 
     def __post_init__(self) -> None:
         for name in ("chroma_threshold", "intensity_threshold", "chroma_std_floor", "intensity_std_floor",
@@ -289,6 +307,11 @@ def _chroma_intensity(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _ellipse(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def _grown(person: np.ndarray) -> np.ndarray | None:
+    """A silhouette grown by :data:`SHAKE_PERSON_MARGIN_PX` (None for an empty one)."""
+    return cv2.dilate(person.astype(np.uint8), _ellipse(SHAKE_PERSON_MARGIN_PX)) > 0 if person.any() else None
 
 
 @numba.njit(cache=True, inline="always")
@@ -474,6 +497,8 @@ class BackgroundModel:
         self.std_intensity: np.ndarray | None = None
         self.gain = 1.0
         self.white_balance = np.ones(3)  # the last frame's B, G, R gains (mean 1)
+        self.shift = np.zeros(2)  # the last frame's (dx, dy) against the background, pixels (undone)
+        self._person: np.ndarray | None = None  # the last frame's person, grown (left out of the shift)
 
     @classmethod
     def from_frames(cls, frames, *, config: BackgroundConfig = BackgroundConfig()) -> BackgroundModel:
@@ -562,6 +587,7 @@ class BackgroundModel:
         self._box_mean = self._box(mu)
         self._box_var = np.maximum(self._box(mu * mu) - self._box_mean**2, 0.0)
         self._textured = self._box_var > np.float32(self.config.texture_std**2)
+        self._window = cv2.createHanningWindow(mu.shape[::-1], cv2.CV_32F)  # for the camera's shift
 
     def _box(self, image: np.ndarray) -> np.ndarray:
         k = 2 * self.config.texture_radius + 1
@@ -688,9 +714,65 @@ class BackgroundModel:
             trousers before a lighter wall of the same hue) that the colour tests cannot
             tell from one.
         """
+        frame = _check_frame(frame, self.shape)
+        if not self.config.steady:
+            return self._segment(frame, None)
+        if self._person is None:  # a first look, to leave the person out of the shift
+            self._person = _grown(self._segment(frame, None)[0])
+        frame, inside = self._steady(frame)
+        mask, unsure = self._segment(frame, inside)
+        self._person = _grown(mask)
+        return mask, unsure
+
+    def _segment(self, frame: np.ndarray, inside: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`segment` of a frame as it is, foreground only ``inside`` (None: anywhere)."""
         raw, unsure, shade = self._raw(frame)
+        if inside is not None:
+            raw &= inside
+            unsure &= inside
         mask = clean_mask(raw, config=self.config, unsure=unsure, shade=shade)
         return mask, unsure & ~mask
+
+    def camera_shift(self, frame: np.ndarray, person: np.ndarray | None = None) -> np.ndarray:
+        """How far the picture of ``frame`` lies moved against the background, pixels.
+
+        Parameters
+        ----------
+        frame : (H, W, 3) uint8 ndarray
+        person : (H, W) bool ndarray, optional
+            Pixels to leave out (filled flat), where the person may be.
+
+        Returns
+        -------
+        (2,) float64 ndarray
+            ``(dx, dy)``: the frame shows a background point ``dx`` pixels to the right of and
+            ``dy`` below where the background shows it.
+        """
+        self._check_fitted()
+        frame = _check_frame(frame, self.shape)
+        i = cv2.transform(frame.astype(np.float32), np.ones((1, 3), np.float32))  # B + G + R
+        if person is not None and not person.all():
+            # a flat patch has no structure to correlate (the background's own there would
+            # pull the shift to 0)
+            i = np.where(person, np.float32(i[~person].mean()), i)
+        (dx, dy), _ = cv2.phaseCorrelate(self.mean_intensity, i, self._window)
+        return np.array([dx, dy])
+
+    def _steady(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """``frame`` moved back onto the background (sets :attr:`shift`), and the pixels it
+        still shows (None: all)."""
+        self.shift = np.zeros(2)
+        if not self.config.steady:
+            return frame, None
+        shift = self.camera_shift(frame, self._person)
+        h, w = self.shape
+        if np.hypot(*shift) < MIN_SHAKE_PX or np.abs(shift).max() > MAX_SHAKE_FRACTION * w:
+            return frame, None
+        self.shift = shift
+        M = np.array([[1.0, 0.0, -shift[0]], [0.0, 1.0, -shift[1]]])
+        moved = cv2.warpAffine(frame, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        inside = cv2.warpAffine(np.ones((h, w), np.uint8), M, (w, h), flags=cv2.INTER_NEAREST, borderValue=0) > 0
+        return moved, inside
 
     def update(self, frame: np.ndarray, mask: np.ndarray, *, rate: float | None = None) -> None:
         """Blend a frame into the model at its background pixels (running mean and variance).

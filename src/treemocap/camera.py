@@ -76,6 +76,10 @@ class Camera:
         return Camera(width, height, self.fx * sx, self.fy * sy,
                       (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5, self.R, self.t)
 
+    def shifted(self, dx: float, dy: float) -> "Camera":
+        """The same camera with its picture moved ``dx`` pixels right and ``dy`` down."""
+        return Camera(self.width, self.height, self.fx, self.fy, self.cx + dx, self.cy + dy, self.R, self.t)
+
     def world_to_camera(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) world metres -> (..., 3) camera-frame metres."""
         return np.asarray(points) @ self.R.T + self.t

@@ -286,6 +286,8 @@ def track(
                                            help="Darkest a shadow leaves the background, as a fraction of its "
                                                 "brightness (default 0.55; raise it, e.g. to 0.7, when dark "
                                                 "clothes before a bright wall are lost and shadows are soft)."),
+    steady: bool = typer.Option(True, "--steady/--no-steady",
+                                help="Undo camera shake: each frame's shift against the background."),
 ) -> None:
     """Track a person: write one POSES.jsonl line per frame (see the contract)."""
     from rich.table import Table
@@ -306,7 +308,8 @@ def track(
                    tracker=TrackerConfig(distance=distance, dynamics=dynamics,
                                          **({} if refine is None else {"refine_limbs": refine}),
                                          **({} if smooth is None else {"smooth_hz": smooth})),
-                   background_model=BackgroundConfig(**({} if shadow is None else {"shadow_ratio": shadow})))
+                   background_model=BackgroundConfig(steady=steady,
+                                                     **({} if shadow is None else {"shadow_ratio": shadow})))
     try:
         with _Bars() as bars:
             summary = run_track(job, progress=bars)

@@ -42,6 +42,8 @@ def pose_record(result) -> dict:
         rec["node"] = int(result.node)
         rec["distance"] = _r(result.distance, 5) if math.isfinite(result.distance) else None
         rec["spread_m"] = _r(result.spread_m, 4) if math.isfinite(result.spread_m) else None
+    if result.image_shift is not None:
+        rec["shake_px"] = [_r(v, 2) for v in result.image_shift]
     rec["ms"] = {k: _r(v, 2) for k, v in result.ms.items()}
     return rec
 

@@ -248,6 +248,12 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     def emit(res: FrameResult, frame: np.ndarray | None) -> bool:
         """Write one result to every output; False when the live window was closed."""
         nonlocal n_frames, n_tracked, n_unfit, t_prev, closed
+        shot = camera
+        if res.image_shift is not None:
+            # the joints where the shaken picture shows them
+            shot = camera.shifted(*res.image_shift)
+            if res.joints_2d is not None:
+                res.joints_2d = res.joints_2d + res.image_shift
         out.write(res)
         if bvh:
             bvh.add(res.pose, res.scale)
@@ -260,7 +266,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             now = time.perf_counter()
             fps_now = 1.0 / max(now - t_prev, 1e-6)
             t_prev = now
-            img = draw_overlay(to_bgr(frame), res, body, camera, fps=fps_now if display else None)
+            img = draw_overlay(to_bgr(frame), res, body, shot, fps=fps_now if display else None)
             if overlay:
                 overlay.write(img)
             if display and not closed:
@@ -288,6 +294,8 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             mask, unsure = segment(frame, idx)
             t2 = time.perf_counter()
             res = tracker.process_mask(mask, idx, idx / fps, unsure)
+            if bg is not None and bg.shift.any():
+                res.image_shift = bg.shift * (w / TRACK_RESOLUTION[0], h / TRACK_RESOLUTION[1])
             # the delay's smoothing (of an earlier frame) is pose work of this frame's turn
             ready = delay.push(res, frame if overlay or display else None)
             t3 = time.perf_counter()

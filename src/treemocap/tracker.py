@@ -377,6 +377,7 @@ class FrameResult:
     distance: float = float("nan")
     spread_m: float = float("nan")
     unfit: bool = False  # a silhouette was seen but no pose fits it (:data:`MAX_FIT_DISTANCE`)
+    image_shift: np.ndarray | None = None  # (2,) input pixels camera shake moved the picture by (undone)
     mask: np.ndarray | None = None  # (240, 320) bool observed silhouette
     ms: dict = field(default_factory=dict)
     # set with the pose by the tracker (the reading may stay None):

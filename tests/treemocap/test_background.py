@@ -249,6 +249,34 @@ def test_white_balance_shift_is_undone(scene, balance):
     assert np.array_equal(model.white_balance, np.ones(3))
 
 
+@pytest.mark.parametrize("shift", [(2.4, -1.3), (-5.0, 3.5), (0.8, 0.0)])
+def test_camera_shake_is_measured_and_undone(scene, shift):
+    """The whole picture moved (a camera held in the hand): the shift is read and undone."""
+    bg_frames, frames, person, _ = scene
+    M = np.float32([[1, 0, shift[0]], [0, 1, shift[1]]])
+    shaken = cv2.warpAffine(frames[1], M, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    moved = cv2.warpAffine(person.astype(np.uint8), M, (W, H), flags=cv2.INTER_NEAREST) > 0
+    model = bg.BackgroundModel.from_frames(bg_frames)
+    assert model.camera_shift(shaken, person=moved) == pytest.approx(shift, abs=0.2)
+    model.apply(frames[1])  # the last frame's person (where it was) is left out of the shift
+    steadied = _iou(model.apply(shaken), person)
+    assert steadied >= 0.9  # two interpolations soften the thin arms
+    assert model.shift == pytest.approx(shift, abs=0.35)
+    still = bg.BackgroundModel.from_frames(bg_frames, config=bg.BackgroundConfig(steady=False))
+    if np.hypot(*shift) > 2:
+        assert _iou(still.apply(shaken), person) < steadied - 0.2  # the coffee photo's edges turn foreground
+    assert not still.shift.any()
+
+
+def test_a_still_camera_is_left_as_it_is(scene):
+    bg_frames, frames, person, _ = scene
+    model = bg.BackgroundModel.from_frames(bg_frames)
+    still = bg.BackgroundModel.from_frames(bg_frames, config=bg.BackgroundConfig(steady=False))
+    for frame in frames:
+        assert np.array_equal(model.segment(frame)[0], still.segment(frame)[0])
+        assert not model.shift.any()
+
+
 def test_segment_marks_the_shadow_unsure_not_the_untouched_background(scene):
     bg_frames, frames, person, _ = scene
     model = bg.BackgroundModel.from_frames(bg_frames)

@@ -303,6 +303,40 @@ def test_a_background_of_another_scene_gives_no_person_and_a_warning(scene, tmp_
     assert "20 of 20 frames showed a silhouette that no pose fits" in caplog.text
 
 
+def test_a_shaken_camera_tracks_as_a_still_one(scene, tracked, tmp_path, tiny_mocap):
+    """The picture wandering by pixels (a camera in the hand) is moved back onto the background."""
+    cap = cv2.VideoCapture(str(scene.video))
+    shaken = tmp_path / "shaken"
+    shaken.mkdir()
+    rng = np.random.default_rng(5)
+    shifts = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        d = rng.uniform(-4, 4, 2).round()  # whole pixels: the frame's content stays exact
+        M = np.float32([[1, 0, d[0]], [0, 1, d[1]]])
+        cv2.imwrite(str(shaken / f"{len(shifts):04d}.png"),
+                    cv2.warpAffine(frame, M, frame.shape[1::-1], borderMode=cv2.BORDER_REFLECT))
+        shifts.append(d)
+    out = tmp_path / "shaken.jsonl"
+    res = runner.invoke(app, ["track", str(shaken), "--background", str(scene.background), "--body", "M04",
+                              "--camera", str(scene.path / "camera.json"), "--out", str(out), "--mocap", str(tiny_mocap),
+                              "--fps", "30"])
+    assert res.exit_code == 0, res.output
+    still = [json.loads(l) for l in (tracked[1] / "poses.jsonl").read_text().splitlines()]
+    lines = [json.loads(l) for l in out.read_text().splitlines()]
+    moved = [(l, s, d) for l, s, d in zip(lines, still, shifts) if l["joints_3d"] and s["joints_3d"]]
+    assert len(moved) >= 0.9 * len(lines)
+    j3 = np.array([[list(l["joints_3d"].values()), list(s["joints_3d"].values())] for l, s, _ in moved])
+    assert np.linalg.norm(j3[:, 0] - j3[:, 1], axis=2).mean() < 0.05
+    # the 2D joints are where the shaken picture shows them
+    shake = np.array([l.get("shake_px", [0.0, 0.0]) for l, _, _ in moved])
+    assert np.abs(shake - np.array([d for _, _, d in moved])).mean() < 0.5
+    j2 = np.array([[list(l["joints_2d"].values()), list(s["joints_2d"].values())] for l, s, _ in moved])
+    assert np.abs((j2[:, 0] - j2[:, 1]).mean(axis=1) - shake).mean() < 2.0
+
+
 @pytest.mark.parametrize("source", ["empty", "input", "first"])
 def test_background_frames_that_may_show_the_subject_get_the_robust_fit(scene, tmp_path, tiny_mocap, monkeypatch,
                                                                         source):

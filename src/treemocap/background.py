@@ -52,8 +52,8 @@ Camera shake: a camera held in the hand, or on a laptop's wobbling lid, moves th
 pixels against the background it was fitted to, and every textured edge turns foreground
 (a wander of 2 px at 320x240 took the bench's `mixed` from 78 to 214 mm). Each frame's shift
 is measured by phase correlation of its intensity against the background's, with the last
-frame's person (grown by :data:`SHAKE_PERSON_MARGIN_PX`) filled flat, and undone when it is
-:data:`MIN_SHAKE_PX` or more; the strip the shift brings in from beyond
+frame's person (grown by :data:`SHAKE_PERSON_MARGIN_PX`) filled flat, where the background
+does not fit (:data:`SHAKE_STRAY_FRACTION`), and undone when it is :data:`MIN_SHAKE_PX` or more; the strip the shift brings in from beyond
 the picture is background.
 
 Clean-up (:func:`clean_mask`): morphological opening then closing with elliptic kernels, keep
@@ -97,6 +97,10 @@ MIN_SHAKE_PX = 0.6
 MAX_SHAKE_FRACTION = 0.1
 #: Pixels around the last frame's person left out of the shift's estimate.
 SHAKE_PERSON_MARGIN_PX = 7
+#: The shift is measured only where this share of the picture or more, away from the last
+#: frame's person, reads foreground (a still camera's frames: 0-0.4%, at most 2.7% in 99 of
+#: 100, on the bench; a picture wandering by 1-5 px: 3.6-21% in the median).
+SHAKE_STRAY_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
@@ -715,21 +719,34 @@ class BackgroundModel:
             tell from one.
         """
         frame = _check_frame(frame, self.shape)
+        self.shift = np.zeros(2)
+        raw = self._raw(frame)
         if not self.config.steady:
-            return self._segment(frame, None)
+            return self._finish(*raw, None)
         if self._person is None:  # a first look, to leave the person out of the shift
-            self._person = _grown(self._segment(frame, None)[0])
-        frame, inside = self._steady(frame)
-        mask, unsure = self._segment(frame, inside)
+            self._person = _grown(self._finish(*raw, None)[0])
+        inside = None
+        stray = raw[0] if self._person is None else raw[0] & ~self._person
+        if stray.mean() >= SHAKE_STRAY_FRACTION:  # the background does not fit the frame
+            shift = self.camera_shift(frame, self._person)
+            h, w = self.shape
+            if MIN_SHAKE_PX <= np.hypot(*shift) and np.abs(shift).max() <= MAX_SHAKE_FRACTION * w:
+                self.shift = shift
+                M = np.array([[1.0, 0.0, -shift[0]], [0.0, 1.0, -shift[1]]])
+                frame = cv2.warpAffine(frame, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                inside = cv2.warpAffine(np.ones((h, w), np.uint8), M, (w, h), flags=cv2.INTER_NEAREST,
+                                        borderValue=0) > 0
+                raw = self._raw(frame)
+        mask, unsure = self._finish(*raw, inside)
         self._person = _grown(mask)
         return mask, unsure
 
-    def _segment(self, frame: np.ndarray, inside: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`segment` of a frame as it is, foreground only ``inside`` (None: anywhere)."""
-        raw, unsure, shade = self._raw(frame)
+    def _finish(self, raw: np.ndarray, unsure: np.ndarray, shade: np.ndarray,
+                inside: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`segment`'s mask and unsure pixels from :meth:`_raw`'s, foreground only ``inside`` (None: anywhere)."""
         if inside is not None:
-            raw &= inside
-            unsure &= inside
+            raw = raw & inside
+            unsure = unsure & inside
         mask = clean_mask(raw, config=self.config, unsure=unsure, shade=shade)
         return mask, unsure & ~mask
 
@@ -757,22 +774,6 @@ class BackgroundModel:
             i = np.where(person, np.float32(i[~person].mean()), i)
         (dx, dy), _ = cv2.phaseCorrelate(self.mean_intensity, i, self._window)
         return np.array([dx, dy])
-
-    def _steady(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """``frame`` moved back onto the background (sets :attr:`shift`), and the pixels it
-        still shows (None: all)."""
-        self.shift = np.zeros(2)
-        if not self.config.steady:
-            return frame, None
-        shift = self.camera_shift(frame, self._person)
-        h, w = self.shape
-        if np.hypot(*shift) < MIN_SHAKE_PX or np.abs(shift).max() > MAX_SHAKE_FRACTION * w:
-            return frame, None
-        self.shift = shift
-        M = np.array([[1.0, 0.0, -shift[0]], [0.0, 1.0, -shift[1]]])
-        moved = cv2.warpAffine(frame, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        inside = cv2.warpAffine(np.ones((h, w), np.uint8), M, (w, h), flags=cv2.INTER_NEAREST, borderValue=0) > 0
-        return moved, inside
 
     def update(self, frame: np.ndarray, mask: np.ndarray, *, rate: float | None = None) -> None:
         """Blend a frame into the model at its background pixels (running mean and variance).

@@ -50,11 +50,12 @@ by more than :data:`WHITE_BALANCE_MIN` the frame is divided by them before the t
 
 Camera shake: a camera held in the hand, or on a laptop's wobbling lid, moves the picture by
 pixels against the background it was fitted to, and every textured edge turns foreground
-(a wander of 2 px at 320x240 took the bench's `mixed` from 78 to 214 mm). Each frame's shift
-is measured by phase correlation of its intensity against the background's, with the last
-frame's person (grown by :data:`SHAKE_PERSON_MARGIN_PX`) filled flat, where the background
-does not fit (:data:`SHAKE_STRAY_FRACTION`), and undone when it is :data:`MIN_SHAKE_PX` or more; the strip the shift brings in from beyond
-the picture is background.
+(a wander of 1.5 px at 320x240 took the first 300 frames of the bench's `mixed` from 93 to
+214 mm). Where the background does not fit the frame (:data:`SHAKE_STRAY_FRACTION`), the
+frame's shift is measured by phase correlation of its intensity against the background's,
+the last frame's person (grown by :data:`SHAKE_PERSON_MARGIN_PX`) filled flat, and undone
+when it is :data:`MIN_SHAKE_PX` or more; the strip the shift brings in from beyond the
+picture is background.
 
 Clean-up (:func:`clean_mask`): morphological opening then closing with elliptic kernels, keep
 the largest 8-connected component and any others of at least ``keep_fraction`` of its area,
@@ -723,9 +724,10 @@ class BackgroundModel:
         raw = self._raw(frame)
         if not self.config.steady:
             return self._finish(*raw, None)
+        found = None
         if self._person is None:  # a first look, to leave the person out of the shift
-            self._person = _grown(self._finish(*raw, None)[0])
-        inside = None
+            found = self._finish(*raw, None)
+            self._person = _grown(found[0])
         stray = raw[0] if self._person is None else raw[0] & ~self._person
         if stray.mean() >= SHAKE_STRAY_FRACTION:  # the background does not fit the frame
             shift = self.camera_shift(frame, self._person)
@@ -736,10 +738,11 @@ class BackgroundModel:
                 frame = cv2.warpAffine(frame, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
                 inside = cv2.warpAffine(np.ones((h, w), np.uint8), M, (w, h), flags=cv2.INTER_NEAREST,
                                         borderValue=0) > 0
-                raw = self._raw(frame)
-        mask, unsure = self._finish(*raw, inside)
-        self._person = _grown(mask)
-        return mask, unsure
+                found = self._finish(*self._raw(frame), inside)
+        if found is None:
+            found = self._finish(*raw, None)
+        self._person = _grown(found[0])
+        return found
 
     def _finish(self, raw: np.ndarray, unsure: np.ndarray, shade: np.ndarray,
                 inside: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:

@@ -273,10 +273,15 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                 closed = not display.show(img)
         return not closed
 
+    def time_of(i: int) -> float:
+        """Seconds from the start of the input of its frame ``i``: the source's own timing where it has one."""
+        times = getattr(src, "times", None)
+        return times[i] if times is not None and i < len(times) else i / fps
+
     done = False
     try:
         for i in range(n_skip):
-            r = FrameResult(i, i / fps)
+            r = FrameResult(i, time_of(i))
             out.write(r)
             if bvh:
                 bvh.add(None)
@@ -293,7 +298,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             t1 = time.perf_counter()
             mask, unsure = segment(frame, idx)
             t2 = time.perf_counter()
-            res = tracker.process_mask(mask, idx, idx / fps, unsure)
+            res = tracker.process_mask(mask, idx, time_of(idx), unsure)
             if bg is not None and bg.shift.any():
                 res.image_shift = bg.shift * (w / TRACK_RESOLUTION[0], h / TRACK_RESOLUTION[1])
             # the delay's smoothing (of an earlier frame) is pose work of this frame's turn

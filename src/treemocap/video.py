@@ -6,7 +6,9 @@ tests and benchmarks run without a camera.
 
 from __future__ import annotations
 
+import math
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Protocol
@@ -20,6 +22,9 @@ DEFAULT_FOLDER_FPS = 30.0
 
 class FrameSource(Protocol):
     fps: float
+    #: Seconds from the first frame of each frame read so far (a source may lack it: then
+    #: frame ``i`` is at ``i / fps``).
+    times: list[float]
 
     def read(self) -> tuple[bool, np.ndarray | None]: ...
 
@@ -66,7 +71,13 @@ class FolderSource:
 
 
 class VideoSource:
-    """A video file or a live camera through ``cv2.VideoCapture``."""
+    """A video file or a live camera through ``cv2.VideoCapture``.
+
+    :attr:`times`: a live camera's frames are timed by the clock as they are read (a camera
+    drops frames while the tracker is slower than it); a file's by their own timestamps,
+    which a phone's variable frame rate spaces unevenly (``i / fps`` where they lie within a
+    millisecond of it, as a constant rate's do, or are missing or out of order).
+    """
 
     def __init__(self, spec: str | int, *, name: str | None = None, fps: float | None = None):
         self.name = name or str(spec)
@@ -75,34 +86,60 @@ class VideoSource:
             raise ValueError(f"{self.name}: cannot open video")
         rate = self.cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps or (rate if rate and rate > 0 and rate < 1000 else DEFAULT_FOLDER_FPS))
+        self._live = isinstance(spec, int)
+        self.times: list[float] = []
         self._first = None
         ok, frame = self.cap.read()
         if not ok or frame is None:
             raise ValueError(f"{self.name}: no frame could be read (unreadable video)")
         self._first = frame
+        self._stamp()
+
+    def _stamp(self) -> None:
+        """Time the frame just read."""
+        n = len(self.times)
+        nominal = n / self.fps
+        if self._live:
+            t = 0.0 if n == 0 else time.monotonic() - self._t0
+        else:
+            ms = self.cap.get(cv2.CAP_PROP_POS_MSEC)
+            t = ms / 1000.0 if math.isfinite(ms) and ms >= 0 else nominal
+            if abs(t - nominal) < 1e-3 or (n and t <= self.times[-1]):
+                t = nominal
+        if n == 0:
+            self._t0 = time.monotonic()
+        self.times.append(t if not n or t > self.times[-1] else self.times[-1] + 1.0 / self.fps)
 
     def read(self) -> tuple[bool, np.ndarray | None]:
         if self._first is not None:
             f, self._first = self._first, None
             return True, f
         ok, frame = self.cap.read()
-        return (bool(ok and frame is not None), frame if ok else None)
+        if not ok or frame is None:
+            return False, None
+        self._stamp()
+        return True, frame
 
     def release(self) -> None:
         self.cap.release()
 
 
 class ArraySource:
-    """Frames from an (N, H, W, 3) uint8 array or a list of frames."""
+    """Frames from an (N, H, W, 3) uint8 array or a list of frames, at ``i / fps`` or at ``times`` (s)."""
 
-    def __init__(self, frames, *, fps: float = DEFAULT_FOLDER_FPS):
+    def __init__(self, frames, *, fps: float = DEFAULT_FOLDER_FPS, times=None):
         self.frames = frames
         self.fps = float(fps)
+        self._times = None if times is None else [float(t) for t in times]
+        if self._times is not None and len(self._times) != len(frames):
+            raise ValueError(f"times must have one entry per frame ({len(frames)}), got {len(self._times)}")
+        self.times: list[float] = []
         self._i = 0
 
     def read(self) -> tuple[bool, np.ndarray | None]:
         if self._i >= len(self.frames):
             return False, None
+        self.times.append(self._i / self.fps if self._times is None else self._times[self._i])
         self._i += 1
         return True, self.frames[self._i - 1]
 

@@ -337,6 +337,27 @@ def test_a_shaken_camera_tracks_as_a_still_one(scene, tracked, tmp_path, tiny_mo
     assert np.abs((j2[:, 0] - j2[:, 1]).mean(axis=1) - shake).mean() < 2.0
 
 
+def test_frames_are_timed_by_the_source(scene, tmp_path, tiny_mocap, monkeypatch):
+    """A variable frame rate (a phone's video): each line's time_s is its frame's own."""
+    from treemocap import pipeline
+    from treemocap.video import ArraySource
+
+    cap = cv2.VideoCapture(str(scene.video))
+    frames = []
+    while (got := cap.read())[0]:
+        frames.append(got[1])
+    times = np.cumsum(np.r_[0.0, np.where(np.arange(1, len(frames)) % 2, 0.02, 0.05)])
+    real = pipeline.open_source
+    monkeypatch.setattr(pipeline, "open_source",
+                        lambda spec, **kw: ArraySource(frames, times=times) if spec == "phone" else real(spec, **kw))
+    out = tmp_path / "t.jsonl"
+    res = runner.invoke(app, ["track", "phone", "--background-frames", "3", "--body", "M04", "--out", str(out),
+                              "--camera", str(scene.path / "camera.json"), "--mocap", str(tiny_mocap)])
+    assert res.exit_code == 0, res.output
+    got = [json.loads(l)["time_s"] for l in out.read_text().splitlines()]
+    assert got == pytest.approx(times, abs=1e-4)
+
+
 @pytest.mark.parametrize("source", ["empty", "input", "first"])
 def test_background_frames_that_may_show_the_subject_get_the_robust_fit(scene, tmp_path, tiny_mocap, monkeypatch,
                                                                         source):

@@ -6,7 +6,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from treemocap.video import person_mask, read_background
+from treemocap import video
+from treemocap.video import ArraySource, VideoSource, person_mask, read_background
 
 
 @pytest.fixture()
@@ -80,3 +81,55 @@ def test_soft_masks_alpha_masks_and_16_bit_masks():
     assert not person_mask(np.zeros((4, 4), np.uint8)).any()
     with pytest.raises(ValueError, match="frame 7: expected 8- or 16-bit masks"):
         person_mask(truth.astype(np.float32), source="frame 7")
+
+
+class _FakeCapture:
+    """``cv2.VideoCapture`` of a few grey frames, each with its position in ms."""
+
+    def __init__(self, positions_ms, fps=30.0):
+        self.positions, self.fps, self.k = list(positions_ms), fps, -1
+
+    def isOpened(self):
+        return True
+
+    def get(self, prop):
+        return self.fps if prop == cv2.CAP_PROP_FPS else self.positions[self.k]
+
+    def read(self):
+        if self.k + 1 >= len(self.positions):
+            return False, None
+        self.k += 1
+        return True, np.full((4, 4, 3), self.k, np.uint8)
+
+    def release(self):
+        pass
+
+
+def test_a_files_own_timestamps_time_its_frames(monkeypatch):
+    # a phone's variable rate: 40 ms then 20 ms gaps; one stamp within a ms of i / fps; one
+    # repeated (out of order), then missing
+    ms = [0.0, 33.6, 80.0, 100.0, 100.0, float("nan"), 210.0]
+    monkeypatch.setattr(video.cv2, "VideoCapture", lambda spec: _FakeCapture(ms))
+    src = VideoSource("phone.mp4")
+    while src.read()[0]:
+        pass
+    assert src.times == pytest.approx([0.0, 1 / 30, 0.08, 0.1, 4 / 30, 5 / 30, 0.21])
+
+
+def test_a_live_cameras_frames_are_timed_by_the_clock(monkeypatch):
+    clock = iter([50.0, 50.05, 50.2, 50.21])
+    monkeypatch.setattr(video.cv2, "VideoCapture", lambda spec: _FakeCapture([0.0] * 4))
+    monkeypatch.setattr(video.time, "monotonic", lambda: next(clock))
+    src = VideoSource(0, name="camera:0")
+    for _ in range(3):
+        assert src.read()[0]
+    assert src.times == pytest.approx([0.0, 0.05, 0.2])
+
+
+def test_array_source_times():
+    src = ArraySource([np.zeros((2, 2, 3), np.uint8)] * 3, times=[0.0, 0.5, 0.7])
+    while src.read()[0]:
+        pass
+    assert src.times == [0.0, 0.5, 0.7]
+    with pytest.raises(ValueError, match="one entry per frame"):
+        ArraySource([np.zeros((2, 2, 3), np.uint8)] * 3, times=[0.0])

@@ -92,6 +92,10 @@ def parse_subject(spec: str) -> dict[str, float] | None:
     return out
 
 
+#: The warnings on the frames' share with a person judge runs of at least this many frames.
+MIN_FRAMES_TO_JUDGE = 10
+
+
 def shrink_to_track(frame: np.ndarray) -> np.ndarray:
     """A frame area-averaged to ``TRACK_RESOLUTION``, as the tracker sees it.
 
@@ -329,6 +333,16 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     if n_unfit:
         log.warning("%d of %d frames showed a silhouette that no pose fits (written with no person): is the "
                     "background that of this video, and did the camera or the light stay still?", n_unfit, n_frames)
+    after = n_frames - n_skip  # the frames tracked (those before were the background)
+    if done and after >= MIN_FRAMES_TO_JUDGE and n_tracked < after / 2 and not job.silhouettes \
+            and (job.background_frames or _same_file(job.background, job.input)):
+        where = (f"the first {n_skip} frames (--background-frames) must show the empty scene"
+                 if job.background_frames else "the video as its own background needs a subject who moves about")
+        log.warning("only %d of %d frames showed a person: %s; a subject who stays in place in the background "
+                    "frames is part of the background (record the empty scene, or step in later)", n_tracked,
+                    after, where)
+    elif done and after >= MIN_FRAMES_TO_JUDGE and n_tracked == 0 and not n_unfit:
+        log.warning("no frame showed a person: is the background the empty scene of this video?")
     told = job.body or (job.subject and job.subject.strip().lower() != "auto")
     if done and n_tracked and not told and job.tracker.adapt_scale and not tracker.size_measured:
         log.warning("the subject's height never showed whole in the picture: distances assume the %.2f m "

@@ -358,6 +358,30 @@ def test_frames_are_timed_by_the_source(scene, tmp_path, tiny_mocap, monkeypatch
     assert got == pytest.approx(times, abs=1e-4)
 
 
+@pytest.mark.parametrize("standing", [True, False])
+def test_background_frames_that_show_the_subject_standing_are_told(scene, tmp_path, tiny_mocap, monkeypatch,
+                                                                   caplog, standing):
+    """A subject standing in the frames taken for the background is part of it: a warning says so."""
+    from treemocap import pipeline
+    from treemocap.video import ArraySource
+
+    empty, video = [], []
+    for path, frames in ((scene.background, empty), (scene.video, video)):
+        cap = cv2.VideoCapture(str(path))
+        while (got := cap.read())[0]:
+            frames.append(got[1])
+    # the subject stands as in the last frame through the background frames, or they are empty
+    first = [video[-1]] * len(empty) if standing else empty
+    real = pipeline.open_source
+    monkeypatch.setattr(pipeline, "open_source",
+                        lambda spec, **kw: ArraySource(first + [video[-1]] * 12) if spec == "in" else real(spec, **kw))
+    res = runner.invoke(app, ["track", "in", "--background-frames", str(len(empty)), "--body", "M04",
+                              "--out", str(tmp_path / "b.jsonl"), "--camera", str(scene.path / "camera.json"),
+                              "--mocap", str(tiny_mocap)])
+    assert res.exit_code == 0, res.output
+    assert ("must show the empty scene" in caplog.text) == standing
+
+
 @pytest.mark.parametrize("source", ["empty", "input", "first"])
 def test_background_frames_that_may_show_the_subject_get_the_robust_fit(scene, tmp_path, tiny_mocap, monkeypatch,
                                                                         source):

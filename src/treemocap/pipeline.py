@@ -330,9 +330,11 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             if display:
                 display.close()
             src.release()
+    check = ("do the masks mark the person non-zero and the rest 0?" if job.silhouettes else
+             "is the background that of this video, and did the camera or the light stay still?")
     if n_unfit:
-        log.warning("%d of %d frames showed a silhouette that no pose fits (written with no person): is the "
-                    "background that of this video, and did the camera or the light stay still?", n_unfit, n_frames)
+        log.warning("%d of %d frames showed a silhouette that no pose fits (written with no person): %s",
+                    n_unfit, n_frames, check)
     after = n_frames - n_skip  # the frames tracked (those before were the background)
     if done and after >= MIN_FRAMES_TO_JUDGE and n_tracked < after / 2 and not job.silhouettes \
             and (job.background_frames or _same_file(job.background, job.input)):
@@ -342,7 +344,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                     "frames is part of the background (record the empty scene, or step in later)", n_tracked,
                     after, where)
     elif done and after >= MIN_FRAMES_TO_JUDGE and n_tracked == 0 and not n_unfit:
-        log.warning("no frame showed a person: is the background the empty scene of this video?")
+        log.warning("no frame showed a person: %s", check)
     told = job.body or (job.subject and job.subject.strip().lower() != "auto")
     if done and n_tracked and not told and job.tracker.adapt_scale and not tracker.size_measured:
         log.warning("the subject's height never showed whole in the picture: distances assume the %.2f m "

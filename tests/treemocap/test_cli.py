@@ -382,6 +382,19 @@ def test_background_frames_that_show_the_subject_standing_are_told(scene, tmp_pa
     assert ("must show the empty scene" in caplog.text) == standing
 
 
+def test_inverted_masks_are_told(scene, tmp_path, tiny_mocap, caplog):
+    masks = tmp_path / "inverted"
+    masks.mkdir()
+    for p in sorted((scene.path / "masks").iterdir()):
+        cv2.imwrite(str(masks / p.name), 255 - cv2.imread(str(p), cv2.IMREAD_GRAYSCALE))
+    out = tmp_path / "i.jsonl"
+    res = runner.invoke(app, ["track", str(masks), "--silhouettes", "--camera", str(scene.path / "camera.json"),
+                              "--body", "M04", "--out", str(out), "--mocap", str(tiny_mocap)])
+    assert res.exit_code == 0, res.output
+    assert all(json.loads(l)["joints_3d"] is None for l in out.read_text().splitlines())
+    assert "do the masks mark the person non-zero and the rest 0?" in caplog.text
+
+
 @pytest.mark.parametrize("source", ["empty", "input", "first"])
 def test_background_frames_that_may_show_the_subject_get_the_robust_fit(scene, tmp_path, tiny_mocap, monkeypatch,
                                                                         source):

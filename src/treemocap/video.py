@@ -100,14 +100,15 @@ class VideoSource:
         n = len(self.times)
         nominal = n / self.fps
         if self._live:
-            t = 0.0 if n == 0 else time.monotonic() - self._t0
+            now = time.monotonic()
+            if n == 0:
+                self._t0 = now
+            t = now - self._t0
         else:
             ms = self.cap.get(cv2.CAP_PROP_POS_MSEC)
             t = ms / 1000.0 if math.isfinite(ms) and ms >= 0 else nominal
             if abs(t - nominal) < 1e-3 or (n and t <= self.times[-1]):
                 t = nominal
-        if n == 0:
-            self._t0 = time.monotonic()
         self.times.append(t if not n or t > self.times[-1] else self.times[-1] + 1.0 / self.fps)
 
     def read(self) -> tuple[bool, np.ndarray | None]:
@@ -251,7 +252,6 @@ def to_bgr(frame: np.ndarray, *, source: str = "frame") -> np.ndarray:
     raise ValueError(f"{source}: unsupported frame shape {frame.shape}")
 
 
-
 def person_mask(frame: np.ndarray, *, source: str = "frame") -> np.ndarray:
     """The person in a frame of a silhouette input (``track --silhouettes``).
 
@@ -285,6 +285,8 @@ def person_mask(frame: np.ndarray, *, source: str = "frame") -> np.ndarray:
     if frame.min() == 0 and ((frame == 0) | (frame == top)).all():
         return frame > 0
     return frame > np.iinfo(frame.dtype).max // 2
+
+
 @dataclass
 class VideoWriter:
     """An mp4 writer opened on the first frame."""

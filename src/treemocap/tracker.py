@@ -1460,22 +1460,55 @@ def smooth_poses(poses: np.ndarray, weights: np.ndarray) -> np.ndarray:
             or not w.sum() > 0:
         raise ValueError(f"need (N, {POSE_DIM}) poses and (N,) non-negative weights, got {poses.shape}, {w.shape}")
     rot = euler_zyx_to_matrix(poses[:, 3:].reshape(len(poses), -1, 3))  # (N, J, 3, 3)
-    # similarity of each pair of frames per joint: trace(Ri^T Rk), over 1 within 90 degrees
-    sim = np.einsum("ijab,kjab->jik", rot, rot)  # (J, N, N)
-    limit = 1.0 + 2.0 * math.cos(SMOOTH_RESET_RAD)
-
-    def near_typical(j: np.ndarray | int, wt: np.ndarray) -> np.ndarray:
-        """(..., N): frames within the limit of the most typical weighted frame of joints ``j``."""
-        score = np.where(wt > 0, (sim[j] * wt).sum(axis=-1), -np.inf)
-        typical = np.argmax(score, axis=-1)
-        return np.take_along_axis(sim[j], typical[..., None, None], axis=-2)[..., 0, :] > limit
-
-    w_frames = w * near_typical(0, w)  # frames turned round against the window leave altogether
-    wj = w_frames * near_typical(np.arange(sim.shape[0]), w_frames)  # (J, N)
-    u, _, vt = np.linalg.svd(np.einsum("jn,njab->jab", wj, rot))
-    u[:, :, 2] *= np.sign(np.linalg.det(u @ vt))[:, None]
+    mean, w_frames = _rotation_means(rot, w, 1.0 + 2.0 * math.cos(SMOOTH_RESET_RAD))
     root = (w_frames[:, None] * poses[:, :3]).sum(axis=0) / w_frames.sum()
-    return np.concatenate([root, matrix_to_euler_zyx(u @ vt).ravel()])
+    return np.concatenate([root, matrix_to_euler_zyx(mean).ravel()])
+
+
+@numba.njit(cache=True)
+def _near_typical(sim, j, wt, limit):  # pragma: no cover - numba
+    # frames within the limit of joint j's most typical weighted frame (the first of equals)
+    n = wt.size
+    best, typical = -np.inf, 0
+    for i in range(n):
+        if wt[i] > 0:
+            score = 0.0
+            for k in range(n):
+                score += sim[j, i, k] * wt[k]
+            if score > best:
+                best, typical = score, i
+    return sim[j, typical] > limit
+
+
+@numba.njit(cache=True)
+def _rotation_means(rot, w, limit):  # pragma: no cover - numba
+    # smooth_poses' rotations: (J, 3, 3) means and the frames' weights after the root's check
+    n, nj = rot.shape[0], rot.shape[1]
+    # similarity of each pair of frames per joint: trace(Ri^T Rk), over ``limit`` within the reset angle
+    sim = np.empty((nj, n, n))
+    for j in range(nj):
+        for i in range(n):
+            for k in range(i, n):
+                acc = 0.0
+                for a in range(3):
+                    for b in range(3):
+                        acc += rot[i, j, a, b] * rot[k, j, a, b]
+                sim[j, i, k] = acc
+                sim[j, k, i] = acc
+    w_frames = w * _near_typical(sim, 0, w, limit)  # frames turned round against the window leave altogether
+    out = np.empty((nj, 3, 3))
+    for j in range(nj):
+        wj = w_frames * _near_typical(sim, j, w_frames, limit)
+        m = np.zeros((3, 3))
+        for i in range(n):
+            for a in range(3):
+                for b in range(3):
+                    m[a, b] += wj[i] * rot[i, j, a, b]
+        u, _, vt = np.linalg.svd(m)
+        r = u @ vt
+        u[:, 2] *= np.sign(np.linalg.det(r))
+        out[j] = u @ vt
+    return out, w_frames
 
 
 def local_depth(offsets: np.ndarray, depths: np.ndarray, weights: np.ndarray) -> float:

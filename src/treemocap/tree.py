@@ -79,8 +79,6 @@ class TreeConfig:
         Maximum within-cluster normalized XOR distance (fraction of the level's image) at the
         top, middle and bottom level.
     neighbours : int
-    eps : float
-        k-NN approximation factor.
         Candidate neighbours per item from the k-NN index (bounds the cluster size).
     pca_dims : int
         Dimension of the k-NN features.

@@ -98,6 +98,10 @@ MIN_SHAKE_PX = 0.6
 MAX_SHAKE_FRACTION = 0.1
 #: Pixels around the last frame's person left out of the shift's estimate.
 SHAKE_PERSON_MARGIN_PX = 7
+#: Learning (:meth:`BackgroundModel.learn`) leaves out the person's bounding box grown on
+#: every side by this share of its height: parts of the person the frame's tests missed (a
+#: leg before a wall of its colour) lie near the rest and are not learnt as background.
+LEARN_MARGIN = 0.25
 #: The shift is measured only where this share of the picture or more, away from the last
 #: frame's person, reads foreground (a still camera's frames: 0-0.4%, at most 2.7% in 99 of
 #: 100, on the bench; a picture wandering by 1-5 px: 3.6-21% in the median).
@@ -504,6 +508,7 @@ class BackgroundModel:
         self.white_balance = np.ones(3)  # the last frame's B, G, R gains (mean 1)
         self.shift = np.zeros(2)  # the last frame's (dx, dy) against the background, pixels (undone)
         self._person: np.ndarray | None = None  # the last frame's person, grown (left out of the shift)
+        self._last: tuple | None = None  # the last segmented frame (its shake undone), its mask and seen pixels
 
     @classmethod
     def from_frames(cls, frames, *, config: BackgroundConfig = BackgroundConfig()) -> BackgroundModel:
@@ -722,9 +727,11 @@ class BackgroundModel:
         frame = _check_frame(frame, self.shape)
         self.shift = np.zeros(2)
         raw = self._raw(frame)
+        found, inside = None, None
         if not self.config.steady:
-            return self._finish(*raw, None)
-        found = None
+            found = self._finish(*raw, None)
+            self._last = (frame, found[0], None)
+            return found
         if self._person is None:  # a first look, to leave the person out of the shift
             found = self._finish(*raw, None)
             self._person = _grown(found[0])
@@ -742,7 +749,32 @@ class BackgroundModel:
         if found is None:
             found = self._finish(*raw, None)
         self._person = _grown(found[0])
+        self._last = (frame, found[0], inside)
         return found
+
+    def learn(self, rate: float) -> None:
+        """Blend the frame last given to :meth:`segment` into the model, away from its person.
+
+        The scene changes while a camera runs: the daylight moves, a lamp goes on, a chair is
+        moved, and what the model does not know turns foreground for good. At ``rate``
+        (:meth:`update`) the pixels outside the person's bounding box, grown by
+        :data:`LEARN_MARGIN` of its height, take the frame's colour (with its shake undone;
+        the strip the shift brought in from beyond the picture is left alone).
+
+        Parameters
+        ----------
+        rate : float
+            In [0, 1]; 0 does nothing.
+        """
+        if self._last is None or rate == 0:
+            return
+        frame, mask, inside = self._last
+        keep_out = np.zeros(mask.shape, np.bool_) if inside is None else ~inside
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        if rows.size:
+            m = int(math.ceil(LEARN_MARGIN * (rows[-1] - rows[0] + 1)))
+            keep_out[max(rows[0] - m, 0):rows[-1] + m + 1, max(cols[0] - m, 0):cols[-1] + m + 1] = True
+        self.update(frame, keep_out, rate=rate)
 
     def _finish(self, raw: np.ndarray, unsure: np.ndarray, shade: np.ndarray,
                 inside: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:

@@ -288,6 +288,9 @@ def track(
                                                 "clothes before a bright wall are lost and shadows are soft)."),
     steady: bool = typer.Option(True, "--steady/--no-steady",
                                 help="Undo camera shake: each frame's shift against the background."),
+    adapt: Optional[float] = typer.Option(None, "--adapt", min=0.0,
+                                          help="Seconds in which the background takes in the scene's changes away "
+                                               "from the person (light, a moved chair; default 30, 0: frozen)."),
 ) -> None:
     """Track a person: write one POSES.jsonl line per frame (see the contract)."""
     from rich.table import Table
@@ -305,6 +308,7 @@ def track(
     job = TrackJob(input=input, out=out, background=background, background_frames=background_frames,
                    camera=camera, subject=subject, body=body, bvh=bvh, overlay=overlay, show=show,
                    silhouettes=silhouettes, fps=fps, mocap=mocap, max_frames=max_frames, lag_s=lag,
+                   **({} if adapt is None else {"adapt_s": adapt}),
                    tracker=TrackerConfig(distance=distance, dynamics=dynamics,
                                          **({} if refine is None else {"refine_limbs": refine}),
                                          **({} if smooth is None else {"smooth_hz": smooth})),

@@ -27,6 +27,10 @@ AUTO_SUBJECT_FRAMES = 45
 #: ``track``'s ``--lag`` for a video file or a frame folder, seconds: their output goes to
 #: files, where latency costs nothing. A live camera's output is causal (no lag).
 FILE_LAG_S = 0.3
+#: ``track``'s ``--adapt``: the background model takes in the scene's changes away from the
+#: person with this time constant, seconds (0: frozen), learning every LEARN_EVERY frames.
+ADAPT_S = 30.0
+LEARN_EVERY = 10
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,7 @@ class TrackJob:
     mocap: Path | None = None
     max_frames: int | None = None
     lag_s: float = 0.0
+    adapt_s: float = ADAPT_S
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     tree: TreeConfig = field(default_factory=TreeConfig)
     background_model: BackgroundConfig = field(default_factory=BackgroundConfig)
@@ -233,6 +238,9 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
 
     if not job.lag_s >= 0.0:
         raise ValueError(f"--lag must be >= 0 seconds, got {job.lag_s}")
+    if not job.adapt_s >= 0.0:
+        raise ValueError(f"--adapt must be >= 0 seconds, got {job.adapt_s}")
+    learn_rate = min(1.0, LEARN_EVERY / (job.adapt_s * fps)) if job.adapt_s > 0 and bg is not None else 0.0
     body = _choose_body(job, camera, pending, frames_iter, masks_of, n_skip)
     tree, tree_path = get_tree(body, camera, mocap_dir=job.mocap, config=job.tree, progress=progress)
     lag = int(round(job.lag_s * fps))
@@ -308,8 +316,13 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             # the delay's smoothing (of an earlier frame) is pose work of this frame's turn
             ready = delay.push(res, frame if overlay or display else None)
             t3 = time.perf_counter()
-            res.ms = {"capture": (t1 - t0) * 1e3, "silhouette": (t2 - t1) * 1e3,
-                      "pose": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
+            # learnt only where the silhouette is a person a pose fits, or there is none: a
+            # lamp's light taken for the person must not teach the person away
+            if learn_rate and idx % LEARN_EVERY == 0 and (res.joints_3d is not None or not mask.any()):
+                bg.learn(learn_rate)
+            t4 = time.perf_counter()
+            res.ms = {"capture": (t1 - t0) * 1e3, "silhouette": (t2 - t1 + t4 - t3) * 1e3,
+                      "pose": (t3 - t2) * 1e3, "total": (t4 - t0) * 1e3}
             for k, v in res.ms.items():
                 ms[k].append(v)
             if not all([emit(*r) for r in ready]):

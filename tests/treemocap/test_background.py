@@ -124,6 +124,28 @@ def test_update_moves_background_pixels_only(scene):
     assert _iou(model.apply(frames[1]), person) >= 0.95
 
 
+def test_learn_takes_in_a_change_away_from_the_person_only(scene):
+    bg_frames, frames, person, _ = scene
+    model = bg.BackgroundModel.from_frames(bg_frames)
+    lit = frames[1].astype(np.float32)
+    lit[:60, 250:] *= np.array([0.7, 1.0, 1.5])  # a lamp's warm light in the top right corner
+    lit = np.clip(lit, 0, 255).astype(np.uint8)
+    mask, _ = model.segment(lit)
+    assert _iou(mask, person) >= 0.9  # the person is the larger: the light's patch is left out
+    assert model.raw_mask(lit)[:60, 250:].mean() > 0.5
+    before = model.mean_intensity.copy()
+    model.learn(0.0)
+    np.testing.assert_array_equal(model.mean_intensity, before)
+    model.learn(1.0)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    m = int(np.ceil(bg.LEARN_MARGIN * (rows[-1] - rows[0] + 1)))
+    box = np.zeros_like(mask)
+    box[max(rows[0] - m, 0):rows[-1] + m + 1, max(cols[0] - m, 0):cols[-1] + m + 1] = True
+    np.testing.assert_array_equal(model.mean_intensity[box], before[box])
+    assert model.raw_mask(lit)[:60, 250:][~box[:60, 250:]].mean() < 0.05
+    assert _iou(model.segment(lit)[0], person) >= 0.9
+
+
 def test_bad_frames_raise(scene):
     bg_frames, frames, _, _ = scene
     model = bg.BackgroundModel.from_frames(bg_frames)

@@ -417,3 +417,29 @@ def test_background_frames_that_may_show_the_subject_get_the_robust_fit(scene, t
                               "--max-frames", "8"])
     assert res.exit_code == 0, res.output
     assert seen == [math.inf if source == "empty" else background.ROBUST_OUTLIER_SD]
+
+
+def test_the_background_takes_in_a_changing_light(scene, tmp_path, tiny_mocap):
+    """A warm light coming up over the left of the room: a frozen background loses the person in
+    it, one that learns away from the person (--adapt) keeps up."""
+    cap = cv2.VideoCapture(str(scene.video))
+    frames = []
+    while (got := cap.read())[0]:
+        frames.append(got[1])
+    frames = (frames + frames[::-1]) * 3  # the person moving to and fro for 120 frames
+    lit = tmp_path / "lit"
+    lit.mkdir()
+    x = np.arange(frames[0].shape[1])[None, :, None]
+    for i, f in enumerate(frames):
+        gain = 1 + (x < 0.4 * f.shape[1]) * (i / len(frames)) * np.array([-0.3, 0.0, 0.5])  # B, G, R
+        cv2.imwrite(str(lit / f"{i:04d}.png"), np.clip(f * gain, 0, 255).astype(np.uint8))
+    tracked = {}
+    for adapt in ("0", "0.1"):
+        out = tmp_path / f"lit{adapt}.jsonl"
+        res = runner.invoke(app, ["track", str(lit), "--background", str(scene.background), "--body", "M04",
+                                  "--camera", str(scene.path / "camera.json"), "--out", str(out), "--fps", "30",
+                                  "--mocap", str(tiny_mocap), "--adapt", adapt])
+        assert res.exit_code == 0, res.output
+        tracked[adapt] = [json.loads(l)["joints_3d"] is not None for l in out.read_text().splitlines()]
+    assert sum(tracked["0"]) < 0.5 * len(frames)  # 24 of 120 when written
+    assert sum(tracked["0.1"]) >= 0.9 * len(frames)  # 116

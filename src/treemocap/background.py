@@ -102,6 +102,10 @@ SHAKE_PERSON_MARGIN_PX = 7
 #: every side by this share of its height: parts of the person the frame's tests missed (a
 #: leg before a wall of its colour) lie near the rest and are not learnt as background.
 LEARN_MARGIN = 0.25
+#: :func:`clean_mask`'s ``prefer``: the component where the person was is kept over a larger
+#: one elsewhere down to this share of its area (a smaller one is a fragment of the person
+#: left behind, and the person is the larger one).
+PREFER_SHARE = 0.2
 #: The shift is measured only where this share of the picture or more, away from the last
 #: frame's person, reads foreground (a still camera's frames: 0-0.4%, at most 2.7% in 99 of
 #: 100, on the bench; a picture wandering by 1-5 px: 3.6-21% in the median).
@@ -391,9 +395,12 @@ def _run_components(mask, value, reach):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
-def _select_and_fill(mask, bridge, shade, keep_fraction, max_hole_fraction, min_area):  # pragma: no cover - numba
-    # Components of mask at least keep_fraction of the largest, and those that bridge (a
-    # superset of mask) joins to the largest, of min_area, not mostly shade.
+def _select_and_fill(mask, bridge, shade, prefer, keep_fraction, prefer_share, max_hole_fraction,
+                     min_area):  # pragma: no cover - numba
+    # Components of mask at least keep_fraction of the main one, and those that bridge (a
+    # superset of mask) joins to it, of min_area, not mostly shade. The main one is the
+    # largest, or the largest touching prefer if that has prefer_share of the largest's area
+    # (then only components touching prefer count).
     H, W = mask.shape
     out = np.zeros((H, W), np.bool_)
     row, start, end, label, m, area, border = _run_components(mask, 1, 1)
@@ -405,18 +412,28 @@ def _select_and_fill(mask, bridge, shade, keep_fraction, max_hole_fraction, min_
         joined[brow[i], bstart[i]:bend[i]] = blabel[i]
     group = np.full(m, -1, np.int32)
     shaded = np.zeros(m, np.int64)
+    touches = np.zeros(m, np.bool_)
     for i in range(row.size):
         k = label[i]
         group[k] = joined[row[i], start[i]]
         for c in range(start[i], end[i]):
             if shade[row[i], c]:
                 shaded[k] += 1
+            if prefer[row[i], c]:
+                touches[k] = True
     main = np.argmax(area)
+    preferred = -1
+    for k in range(m):
+        if touches[k] and area[k] >= prefer_share * area[main] and (preferred < 0 or area[k] > area[preferred]):
+            preferred = k
+    if preferred >= 0:
+        main = preferred
     need = keep_fraction * area[main]
     keep = np.zeros(m, np.bool_)
     total = 0
     for k in range(m):
-        keep[k] = area[k] >= need or (group[k] == group[main] and area[k] >= min_area and 2 * shaded[k] < area[k])
+        keep[k] = (area[k] >= need and (preferred < 0 or touches[k])) or k == main \
+            or (group[k] == group[main] and area[k] >= min_area and 2 * shaded[k] < area[k])
         if keep[k]:
             total += area[k]
     for i in range(row.size):
@@ -434,7 +451,8 @@ def _select_and_fill(mask, bridge, shade, keep_fraction, max_hole_fraction, min_
 
 
 def clean_mask(mask: np.ndarray, *, config: BackgroundConfig = BackgroundConfig(),
-               unsure: np.ndarray | None = None, shade: np.ndarray | None = None) -> np.ndarray:
+               unsure: np.ndarray | None = None, shade: np.ndarray | None = None,
+               prefer: np.ndarray | None = None) -> np.ndarray:
     """Morphological clean-up of a raw foreground mask (see the module docstring).
 
     Parameters
@@ -449,6 +467,10 @@ def clean_mask(mask: np.ndarray, *, config: BackgroundConfig = BackgroundConfig(
     shade : (H, W) bool ndarray, optional
         Pixels of ``mask`` darker than the background (a shadow's core, which the shadow's
         unsure rim joins to the feet, or dark cloth).
+    prefer : (H, W) bool ndarray, optional
+        Where the person was (the last frame's silhouette, grown): the largest component
+        touching it is kept instead of a larger one elsewhere (a lamp's light, a passer-by
+        nearer the camera) if it has :data:`PREFER_SHARE` of that one's area.
 
     Returns
     -------
@@ -463,9 +485,10 @@ def clean_mask(mask: np.ndarray, *, config: BackgroundConfig = BackgroundConfig(
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse(config.open_radius))
     if config.close_radius > 0:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _ellipse(config.close_radius))
-    unsure, shade = (_like(a, mask, name) for a, name in ((unsure, "unsure"), (shade, "shade")))
-    return _select_and_fill(m, m | unsure.view(np.uint8), shade, float(config.keep_fraction),
-                            float(config.max_hole_fraction), int(config.min_join_area))
+    unsure, shade, prefer = (_like(a, mask, name) for a, name in ((unsure, "unsure"), (shade, "shade"),
+                                                                  (prefer, "prefer")))
+    return _select_and_fill(m, m | unsure.view(np.uint8), shade, prefer, float(config.keep_fraction),
+                            PREFER_SHARE, float(config.max_hole_fraction), int(config.min_join_area))
 
 
 def _like(a: np.ndarray | None, mask: np.ndarray, name: str) -> np.ndarray:
@@ -706,13 +729,16 @@ class BackgroundModel:
         """
         return self.segment(frame)[0]
 
-    def segment(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def segment(self, frame: np.ndarray, prefer: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The person's silhouette in a frame and the background pixels it is unsure of.
 
         Parameters
         ----------
         frame : (H, W, 3) uint8 ndarray
             BGR, the model's size.
+        prefer : (H, W) bool ndarray, optional
+            The person's last known silhouette (of a frame a pose fitted): the component
+            near it is the person, though another be larger (see :func:`clean_mask`).
 
         Returns
         -------
@@ -728,12 +754,13 @@ class BackgroundModel:
         self.shift = np.zeros(2)
         raw = self._raw(frame)
         found, inside = None, None
+        near = None if prefer is None else _grown(_like(prefer, raw[0], "prefer"))
         if not self.config.steady:
-            found = self._finish(*raw, None)
+            found = self._finish(*raw, None, near)
             self._last = (frame, found[0], None)
             return found
         if self._person is None:  # a first look, to leave the person out of the shift
-            found = self._finish(*raw, None)
+            found = self._finish(*raw, None, near)
             self._person = _grown(found[0])
         stray = raw[0] if self._person is None else raw[0] & ~self._person
         if stray.mean() >= SHAKE_STRAY_FRACTION:  # the background does not fit the frame
@@ -745,9 +772,9 @@ class BackgroundModel:
                 frame = cv2.warpAffine(frame, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
                 inside = cv2.warpAffine(np.ones((h, w), np.uint8), M, (w, h), flags=cv2.INTER_NEAREST,
                                         borderValue=0) > 0
-                found = self._finish(*self._raw(frame), inside)
+                found = self._finish(*self._raw(frame), inside, near)
         if found is None:
-            found = self._finish(*raw, None)
+            found = self._finish(*raw, None, near)
         self._person = _grown(found[0])
         self._last = (frame, found[0], inside)
         return found
@@ -777,12 +804,13 @@ class BackgroundModel:
         self.update(frame, keep_out, rate=rate)
 
     def _finish(self, raw: np.ndarray, unsure: np.ndarray, shade: np.ndarray,
-                inside: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`segment`'s mask and unsure pixels from :meth:`_raw`'s, foreground only ``inside`` (None: anywhere)."""
+                inside: np.ndarray | None, near: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`segment`'s mask and unsure pixels from :meth:`_raw`'s, foreground only ``inside`` (None: anywhere),
+        the component ``near`` preferred (:func:`clean_mask`)."""
         if inside is not None:
             raw = raw & inside
             unsure = unsure & inside
-        mask = clean_mask(raw, config=self.config, unsure=unsure, shade=shade)
+        mask = clean_mask(raw, config=self.config, unsure=unsure, shade=shade, prefer=near)
         return mask, unsure & ~mask
 
     def camera_shift(self, frame: np.ndarray, person: np.ndarray | None = None) -> np.ndarray:

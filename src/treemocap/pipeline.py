@@ -31,6 +31,9 @@ FILE_LAG_S = 0.3
 #: person with this time constant, seconds (0: frozen), learning every LEARN_EVERY frames.
 ADAPT_S = 30.0
 LEARN_EVERY = 10
+#: The last silhouette a pose fitted guides the next frames' segmentation (the component near
+#: it is the person, :meth:`BackgroundModel.segment`) for this many frames.
+HINT_FRAMES = 15
 
 
 @dataclass(frozen=True)
@@ -225,13 +228,13 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             config = dataclasses.replace(config, fit_outlier_sd=min(config.fit_outlier_sd, ROBUST_OUTLIER_SD))
         bg = BackgroundModel.from_frames(np.stack(bg_frames), config=config)
 
-    def segment(frame: np.ndarray, idx: int) -> tuple[np.ndarray, np.ndarray | None]:
+    def segment(frame: np.ndarray, idx: int, prefer: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """The frame's silhouette and its unsure background pixels (None for silhouette input)."""
         if frame.shape[:2] != (h, w):
             raise ValueError(f"{job.input}: frame {idx} is {frame.shape[1]}x{frame.shape[0]}, expected {w}x{h}")
         if job.silhouettes:
             return _mask_of(frame, f"{job.input} frame {idx}"), None
-        return bg.segment(shrink_to_track(to_bgr(frame, source=f"{job.input} frame {idx}")))
+        return bg.segment(shrink_to_track(to_bgr(frame, source=f"{job.input} frame {idx}")), prefer)
 
     def masks_of(frame: np.ndarray, idx: int) -> np.ndarray:
         return segment(frame, idx)[0]
@@ -300,6 +303,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             n_frames += 1
         idx = n_skip
         stream = iter(pending)
+        hint, hint_frame = None, -HINT_FRAMES - 1  # the last silhouette a pose fitted, and its frame
         while job.max_frames is None or idx < job.max_frames:
             t0 = time.perf_counter()
             frame = next(stream, None)
@@ -308,9 +312,11 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             if frame is None:
                 break
             t1 = time.perf_counter()
-            mask, unsure = segment(frame, idx)
+            mask, unsure = segment(frame, idx, hint if idx - hint_frame <= HINT_FRAMES else None)
             t2 = time.perf_counter()
             res = tracker.process_mask(mask, idx, time_of(idx), unsure)
+            if res.joints_3d is not None:
+                hint, hint_frame = mask, idx
             if bg is not None and bg.shift.any():
                 res.image_shift = bg.shift * (w / TRACK_RESOLUTION[0], h / TRACK_RESOLUTION[1])
             # the delay's smoothing (of an earlier frame) is pose work of this frame's turn

@@ -353,3 +353,24 @@ def test_a_walk_across_the_view_is_its_own_background(tmp_path, tiny_mocap):
     robust = bg.BackgroundConfig(fit_outlier_sd=bg.ROBUST_OUTLIER_SD)
     assert iou(bg.BackgroundModel.from_frames(own, config=robust)) > clean - 0.06
     assert iou(bg.BackgroundModel.from_frames(own)) < 0.6 * clean
+
+
+def test_clean_mask_prefers_the_component_where_the_person_was():
+    person = np.zeros((H, W), bool)
+    person[60:200, 140:170] = True  # 4,200 px
+    lamp = np.zeros((H, W), bool)
+    lamp[20:140, 10:110] = True  # a lamp's light, 12,000 px
+    near = np.zeros((H, W), bool)
+    near[70:190, 150:175] = True  # the last frame's person, a little off
+
+    def kept(out, where):
+        return out[where].mean()
+
+    out = bg.clean_mask(person | lamp)
+    assert kept(out, lamp) > 0.95 and kept(out, person) == 0  # the largest
+    out = bg.clean_mask(person | lamp, prefer=near)
+    assert kept(out, person) > 0.95 and kept(out, lamp) == 0
+    crumb = np.zeros((H, W), bool)
+    crumb[150:160, 150:160] = True  # what is left where the person was: too small to be them
+    out = bg.clean_mask(crumb | lamp, prefer=near)
+    assert kept(out, lamp) > 0.95 and kept(out, crumb) == 0

@@ -443,3 +443,34 @@ def test_the_background_takes_in_a_changing_light(scene, tmp_path, tiny_mocap):
         tracked[adapt] = [json.loads(l)["joints_3d"] is not None for l in out.read_text().splitlines()]
     assert sum(tracked["0"]) < 0.5 * len(frames)  # 24 of 120 when written
     assert sum(tracked["0.1"]) >= 0.9 * len(frames)  # 116
+
+
+def test_a_larger_distractor_does_not_take_the_track(scene, tracked, tmp_path, tiny_mocap, monkeypatch):
+    """A lamp's light larger than the person coming on beside them: the person stays tracked."""
+    from treemocap import background
+
+    cap = cv2.VideoCapture(str(scene.video))
+    lit = tmp_path / "lamp"
+    lit.mkdir()
+    n = 0
+    while (got := cap.read())[0]:
+        f = got[1]
+        if n >= 5:
+            f[10:130, 225:320] = (60, 170, 240)  # B, G, R: a warm patch on the wall, from frame 5
+        cv2.imwrite(str(lit / f"{n:04d}.png"), f)
+        n += 1
+    still = [json.loads(l) for l in (tracked[1] / "poses.jsonl").read_text().splitlines()]
+
+    def run(name):
+        out = tmp_path / f"{name}.jsonl"
+        res = runner.invoke(app, ["track", str(lit), "--background", str(scene.background), "--body", "M04",
+                                  "--camera", str(scene.path / "camera.json"), "--out", str(out), "--fps", "30",
+                                  "--mocap", str(tiny_mocap)])
+        assert res.exit_code == 0, res.output
+        lines = [json.loads(l) for l in out.read_text().splitlines()]
+        return [np.linalg.norm(np.array(list(l["joints_3d"].values())) - list(s["joints_3d"].values()), axis=1).mean()
+                if l["joints_3d"] and s["joints_3d"] else np.inf for l, s in zip(lines, still)]
+
+    assert max(run("prefer")) < 0.03  # tracked as without the lamp (0.000 m when written)
+    monkeypatch.setattr(background, "PREFER_SHARE", np.inf)  # the largest component, as before
+    assert sum(np.isinf(run("largest"))) >= 10  # no pose fits the lamp's light: 15 frames lost

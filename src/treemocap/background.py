@@ -98,9 +98,10 @@ MIN_SHAKE_PX = 0.6
 MAX_SHAKE_FRACTION = 0.1
 #: Pixels around the last frame's person left out of the shift's estimate.
 SHAKE_PERSON_MARGIN_PX = 7
-#: Learning (:meth:`BackgroundModel.learn`) leaves out the person's bounding box grown on
-#: every side by this share of its height: parts of the person the frame's tests missed (a
-#: leg before a wall of its colour) lie near the rest and are not learnt as background.
+#: Learning (:meth:`BackgroundModel.learn`) leaves out the person's bounding box grown by
+#: this share of its height above and to the sides, and down to the picture's bottom edge:
+#: parts of the person the frame's tests missed (legs before a wall of their colour) lie
+#: near the rest or below it and are not learnt as background.
 LEARN_MARGIN = 0.25
 #: :func:`clean_mask`'s ``prefer``: the component where the person was is kept over a larger
 #: one elsewhere down to this share of its area (a smaller one is a fragment of the person
@@ -784,8 +785,8 @@ class BackgroundModel:
 
         The scene changes while a camera runs: the daylight moves, a lamp goes on, a chair is
         moved, and what the model does not know turns foreground for good. At ``rate``
-        (:meth:`update`) the pixels outside the person's bounding box, grown by
-        :data:`LEARN_MARGIN` of its height, take the frame's colour (with its shake undone;
+        (:meth:`update`) the pixels outside the person's bounding box (see
+        :data:`LEARN_MARGIN`) take the frame's colour (with its shake undone;
         the strip the shift brought in from beyond the picture is left alone).
 
         Parameters
@@ -800,7 +801,7 @@ class BackgroundModel:
         rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
         if rows.size:
             m = int(math.ceil(LEARN_MARGIN * (rows[-1] - rows[0] + 1)))
-            keep_out[max(rows[0] - m, 0):rows[-1] + m + 1, max(cols[0] - m, 0):cols[-1] + m + 1] = True
+            keep_out[max(rows[0] - m, 0):, max(cols[0] - m, 0):cols[-1] + m + 1] = True
         self.update(frame, keep_out, rate=rate)
 
     def _finish(self, raw: np.ndarray, unsure: np.ndarray, shade: np.ndarray,

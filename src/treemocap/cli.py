@@ -290,7 +290,7 @@ def track(
                                 help="Undo camera shake: each frame's shift against the background."),
     adapt: Optional[float] = typer.Option(None, "--adapt", min=0.0,
                                           help="Seconds in which the background takes in the scene's changes away "
-                                               "from the person (light, a moved chair; default 30, 0: frozen)."),
+                                               "from the person (light, a moved chair; default 10, 0: frozen)."),
 ) -> None:
     """Track a person: write one POSES.jsonl line per frame (see the contract)."""
     from rich.table import Table

@@ -29,7 +29,7 @@ AUTO_SUBJECT_FRAMES = 45
 FILE_LAG_S = 0.3
 #: ``track``'s ``--adapt``: the background model takes in the scene's changes away from the
 #: person with this time constant, seconds (0: frozen), learning every LEARN_EVERY frames.
-ADAPT_S = 30.0
+ADAPT_S = 10.0
 LEARN_EVERY = 10
 #: The last silhouette a pose fitted guides the next frames' segmentation (the component near
 #: it is the person, :meth:`BackgroundModel.segment`) for this many frames.

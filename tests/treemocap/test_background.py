@@ -140,7 +140,7 @@ def test_learn_takes_in_a_change_away_from_the_person_only(scene):
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     m = int(np.ceil(bg.LEARN_MARGIN * (rows[-1] - rows[0] + 1)))
     box = np.zeros_like(mask)
-    box[max(rows[0] - m, 0):rows[-1] + m + 1, max(cols[0] - m, 0):cols[-1] + m + 1] = True
+    box[max(rows[0] - m, 0):, max(cols[0] - m, 0):cols[-1] + m + 1] = True
     np.testing.assert_array_equal(model.mean_intensity[box], before[box])
     assert model.raw_mask(lit)[:60, 250:][~box[:60, 250:]].mean() < 0.05
     assert _iou(model.segment(lit)[0], person) >= 0.9

@@ -57,8 +57,12 @@ the last frame's person (grown by :data:`SHAKE_PERSON_MARGIN_PX`) filled flat, a
 when it is :data:`MIN_SHAKE_PX` or more; the strip the shift brings in from beyond the
 picture is background.
 
+Learning (:meth:`BackgroundModel.learn`): the scene changes while a camera runs; the caller
+blends frames into the model away from the person's bounding box (``track --adapt``).
+
 Clean-up (:func:`clean_mask`): morphological opening then closing with elliptic kernels, keep
-the largest 8-connected component and any others of at least ``keep_fraction`` of its area,
+the largest 8-connected component (or, told where the person was, the largest there, unless
+it is much smaller) and any others of at least ``keep_fraction`` of its area,
 and those the unsure pixels (see :meth:`BackgroundModel.segment`) join to the largest unless
 they are small or mostly darker than the background (a shadow's core), then fill holes
 (4-connected background regions not touching the image border) smaller than

@@ -437,7 +437,7 @@ def _select_and_fill(mask, bridge, shade, prefer, keep_fraction, prefer_share, m
     keep = np.zeros(m, np.bool_)
     total = 0
     for k in range(m):
-        keep[k] = (area[k] >= need and (preferred < 0 or touches[k])) or k == main \
+        keep[k] = (area[k] >= need and (preferred < 0 or touches[k])) \
             or (group[k] == group[main] and area[k] >= min_area and 2 * shaded[k] < area[k])
         if keep[k]:
             total += area[k]
@@ -760,24 +760,22 @@ class BackgroundModel:
         raw = self._raw(frame)
         found, inside = None, None
         near = None if prefer is None else _grown(_like(prefer, raw[0], "prefer"))
-        if not self.config.steady:
-            found = self._finish(*raw, None, near)
-            self._last = (frame, found[0], None)
-            return found
-        if self._person is None:  # a first look, to leave the person out of the shift
-            found = self._finish(*raw, None, near)
-            self._person = _grown(found[0])
-        stray = raw[0] if self._person is None else raw[0] & ~self._person
-        if stray.mean() >= SHAKE_STRAY_FRACTION:  # the background does not fit the frame
-            shift = self.camera_shift(frame, self._person)
-            h, w = self.shape
-            if MIN_SHAKE_PX <= np.hypot(*shift) and np.abs(shift).max() <= MAX_SHAKE_FRACTION * w:
-                self.shift = shift
-                M = np.array([[1.0, 0.0, -shift[0]], [0.0, 1.0, -shift[1]]])
-                frame = cv2.warpAffine(frame, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                inside = cv2.warpAffine(np.ones((h, w), np.uint8), M, (w, h), flags=cv2.INTER_NEAREST,
-                                        borderValue=0) > 0
-                found = self._finish(*self._raw(frame), inside, near)
+        if self.config.steady:
+            if self._person is None:  # a first look, to leave the person out of the shift
+                found = self._finish(*raw, None, near)
+                self._person = _grown(found[0])
+            stray = raw[0] if self._person is None else raw[0] & ~self._person
+            if stray.mean() >= SHAKE_STRAY_FRACTION:  # the background does not fit the frame
+                shift = self.camera_shift(frame, self._person)
+                h, w = self.shape
+                if MIN_SHAKE_PX <= np.hypot(*shift) and np.abs(shift).max() <= MAX_SHAKE_FRACTION * w:
+                    self.shift = shift
+                    M = np.array([[1.0, 0.0, -shift[0]], [0.0, 1.0, -shift[1]]])
+                    frame = cv2.warpAffine(frame, M, (w, h), flags=cv2.INTER_LINEAR,
+                                           borderMode=cv2.BORDER_REPLICATE)
+                    inside = cv2.warpAffine(np.ones((h, w), np.uint8), M, (w, h), flags=cv2.INTER_NEAREST,
+                                            borderValue=0) > 0
+                    found = self._finish(*self._raw(frame), inside, near)
         if found is None:
             found = self._finish(*raw, None, near)
         self._person = _grown(found[0])

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import least_squares
 
 #: The default webcam: 60 degrees horizontal field of view, 1.0 m high, level, the
 #: subject about 3 m in front (at the world origin, facing the camera).
@@ -180,3 +181,187 @@ def look_at_camera(eye: np.ndarray, target: np.ndarray, *, width: int = 640, hei
     R = np.stack([x, y, z])
     f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
     return Camera(width, height, f, f, width / 2.0, height / 2.0, R, -R @ eye)
+
+
+def pitched_camera(width: int, height: int, *, hfov_deg: float = DEFAULT_HFOV_DEG, height_m: float = DEFAULT_HEIGHT_M,
+                   pitch_deg: float = 0.0, distance_m: float = DEFAULT_DISTANCE_M) -> Camera:
+    """A level-rolled camera ``height_m`` above the ground at ``distance_m`` along +z from the
+    world origin, looking along -z and pitched ``pitch_deg`` down (negative: up).
+
+    ``pitch_deg`` 0 with the other defaults is :func:`default_camera`.
+    """
+    pitch = math.radians(pitch_deg)
+    if not abs(pitch) < math.pi / 2:
+        raise ValueError(f"camera pitch must be within +-90 degrees, got {pitch_deg}")
+    eye = np.array([0.0, height_m, distance_m])
+    forward = np.array([0.0, -math.sin(pitch), -math.cos(pitch)])
+    return look_at_camera(eye, eye + forward, width=width, height=height, hfov_deg=hfov_deg)
+
+
+#: :func:`fit_camera`: standard deviation of a frame's top height about the subject's, metres
+#: (a pixel at 3 m, hair, a nod); frames further off than OUTLIER_SD of it are not upright (a
+#: crouch, a bow) and left out. The frames' errors are shared (the same hair, the same
+#: stance), so together they count as at most INDEPENDENT_FRAMES. The priors where the frames
+#: leave the camera free: its height about the default's, its pitch about level.
+TOP_SD_M = 0.03
+OUTLIER_SD = 3.0
+INDEPENDENT_FRAMES = 10
+CAMERA_HEIGHT_SD_M = 0.4
+PITCH_SD_DEG = 20.0
+#: The camera height counts as measured where its standard deviation from the frames alone is
+#: under this (the subject walked nearer or further; at one distance height and pitch trade).
+HEIGHT_TOLD_SD_M = 0.1
+
+
+@dataclass(frozen=True)
+class CameraFit:
+    """A camera fitted to a subject's silhouettes (:func:`fit_camera`).
+
+    Attributes
+    ----------
+    camera : Camera
+    height_m, pitch_deg, distance_m : float
+        Camera height above the ground, pitch down, and the subject's median distance along
+        the ground (the camera stands that far along +z from the world origin).
+    height_sd_m : float
+        The camera height's standard deviation from the frames alone (inf where it was given).
+    rms_m : float
+        RMS of the frames' top heights about the subject's.
+    frames : int
+    """
+
+    camera: Camera
+    height_m: float
+    pitch_deg: float
+    distance_m: float
+    height_sd_m: float
+    rms_m: float
+    frames: int
+
+    @property
+    def height_measured(self) -> bool:
+        """Whether the frames told the camera height (else it is the prior or the given one)."""
+        return self.height_sd_m < HEIGHT_TOLD_SD_M
+
+
+def top_heights(cam: Camera, feet: np.ndarray, tops: np.ndarray, toe_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Heights reached by upright subjects' top pixels, and their distances along the ground.
+
+    Parameters
+    ----------
+    cam : Camera
+    feet, tops : (N, 2) float ndarray
+        Each silhouette's lowest pixel (on the ground) and top pixel, (u, v).
+    toe_m : float
+        How far the lowest pixel's ground point lies before the head, towards the camera, m.
+
+    Returns
+    -------
+    heights : (N,) float ndarray
+        Metres above the ground where the top pixel's ray meets the vertical plane, facing
+        the camera, ``toe_m`` beyond the lowest pixel's ground point (NaN where the lowest
+        pixel's ray never meets the ground).
+    distances : (N,) float ndarray
+        The ground points' horizontal distances from the camera, metres.
+    """
+    c = cam.center
+    ground = cam.ground_point(feet)
+    off = (ground - c)[:, [0, 2]]
+    r = np.linalg.norm(off, axis=1)
+    dt = cam.pixel_ray(tops)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = off / r[:, None]
+        st = (r + toe_m) / np.einsum("ij,ij->i", dt[:, [0, 2]], n)
+    return c[1] + st * dt[:, 1], r
+
+
+def _posed(lens: Camera, height_m: float, pitch_rad: float, distance_m: float = DEFAULT_DISTANCE_M) -> Camera:
+    """``lens`` (intrinsics) placed as :func:`pitched_camera` places a camera."""
+    placed = pitched_camera(lens.width, lens.height, height_m=height_m, pitch_deg=math.degrees(pitch_rad),
+                            distance_m=distance_m)
+    return Camera(lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy, placed.R, placed.t)
+
+
+def fit_camera(feet: np.ndarray, tops: np.ndarray, lens: Camera, *, subject_top_m: float, toe_m: float,
+               camera_height_m: float | None = None, prior_height_m: float = DEFAULT_HEIGHT_M) -> CameraFit:
+    """The camera's height and pitch from an upright subject of known height.
+
+    Each frame's lowest pixel (on the ground) and top pixel (the top of the head) are one
+    subject's: the lowest pixel's ray meets the ground, and the top pixel's ray must reach
+    ``subject_top_m`` in the vertical plane ``toe_m`` beyond that point. With the camera
+    height given, one frame tells the pitch; with it free, frames at different distances
+    tell both (at one distance a higher camera pitched further down sees the same), so it is
+    fitted with a weak prior (``prior_height_m``, :data:`CAMERA_HEIGHT_SD_M`).
+
+    Parameters
+    ----------
+    feet, tops : (N, 2) float ndarray
+        Lowest and top pixel (u, v) of each frame's silhouette, in pixels of ``lens``.
+    lens : Camera
+        The camera's picture size and intrinsics (its pose is not used).
+    subject_top_m : float
+        Height of the subject's silhouette top when upright, metres.
+    toe_m : float
+        How far the lowest pixel's ground point lies before the head, towards the camera, m.
+    camera_height_m : float, optional
+        The camera's height above the ground, if known.
+    prior_height_m : float
+
+    Returns
+    -------
+    CameraFit
+        Its camera is ``lens`` placed and pitched so.
+
+    Raises
+    ------
+    ValueError
+        With no frame, or where no camera explains the frames (a top below the feet).
+    """
+    feet, tops = np.asarray(feet, np.float64).reshape(-1, 2), np.asarray(tops, np.float64).reshape(-1, 2)
+    if len(feet) == 0 or len(feet) != len(tops):
+        raise ValueError("fit_camera needs one top pixel for each lowest pixel, and at least one frame")
+    fixed = camera_height_m is not None
+    weight = math.sqrt(min(1.0, INDEPENDENT_FRAMES / len(feet)))
+
+    def unpack(x: np.ndarray) -> tuple[float, float]:
+        return (float(camera_height_m), float(x[0])) if fixed else (float(x[0]), float(x[1]))
+
+    def misfit(x: np.ndarray) -> np.ndarray:
+        h, pitch = unpack(x)
+        y, _ = top_heights(_posed(lens, h, pitch), feet, tops, toe_m)
+        return np.nan_to_num((y - subject_top_m) / TOP_SD_M, nan=1e3)
+
+    def residuals(x: np.ndarray, keep: np.ndarray, robust: bool = False) -> np.ndarray:
+        h, pitch = unpack(x)
+        prior = [math.degrees(pitch) / PITCH_SD_DEG] + ([] if fixed else [(h - prior_height_m) / CAMERA_HEIGHT_SD_M])
+        r = misfit(x)[keep]
+        if robust:  # the Cauchy loss on the frames alone, not on the priors
+            r = np.sign(r) * np.sqrt(np.log1p(r * r))
+        return np.append(weight * r, prior)
+
+    # start from the best of a grid (the robust loss: crouches do not count)
+    pitches = np.radians(np.arange(-40.0, 50.5, 1.0))
+    heights = [camera_height_m] if fixed else np.arange(0.3, 3.05, 0.1)
+    grid = [([p] if fixed else [hh, p]) for hh in heights for p in pitches]
+    none = np.zeros(len(feet), bool)
+    x0 = np.array(min(grid, key=lambda x: float(np.sum(residuals(np.array(x), ~none, True) ** 2))))
+    lo = [-math.radians(60.0)] if fixed else [0.1, -math.radians(60.0)]
+    hi = [math.radians(60.0)] if fixed else [4.0, math.radians(60.0)]
+    keep = np.ones(len(feet), bool)
+    sol = least_squares(residuals, x0, bounds=(lo, hi), args=(keep, True))
+    keep = np.abs(misfit(sol.x)) < OUTLIER_SD
+    if not keep.any():
+        raise ValueError("no camera explains the silhouettes as a subject of the given height")
+    sol = least_squares(residuals, sol.x, bounds=(lo, hi), args=(keep,))
+    h, pitch = unpack(sol.x)
+    y, r = top_heights(_posed(lens, h, pitch), feet[keep], tops[keep], toe_m)
+    sd = math.inf
+    if not fixed:
+        J = sol.jac[:-2]  # the frames' rows alone
+        info = J.T @ J
+        if abs(np.linalg.det(info)) > 1e-12:
+            sd = float(math.sqrt(max(np.linalg.inv(info)[0, 0], 0.0)))
+    distance = float(np.median(r)) + toe_m
+    cam = _posed(lens, h, pitch, distance)
+    rms = float(np.sqrt(np.mean((y - subject_top_m) ** 2)))
+    return CameraFit(cam, h, math.degrees(pitch), distance, sd, rms, int(keep.sum()))

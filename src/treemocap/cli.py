@@ -258,7 +258,15 @@ def track(
     background: Optional[str] = typer.Option(None, "--background", help="Video, image or folder of the empty scene; "
                                              "or INPUT itself where the subject crosses the view."),
     background_frames: Optional[int] = typer.Option(None, "--background-frames", help="Use the first N frames of INPUT as background."),
-    camera: Optional[Path] = typer.Option(None, "--camera", help="camera.json (default: a 60-degree webcam 1 m high, 3 m away)."),
+    camera: Optional[str] = typer.Option(None, "--camera", help="camera.json, or auto: fit the camera's pitch (and "
+                                         "height) to the first seconds of the subject upright (default: a "
+                                         "60-degree webcam 1 m high, level, 3 m away)."),
+    camera_height: Optional[float] = typer.Option(None, "--camera-height", help="With --camera auto: the camera's "
+                                                  "height above the floor, metres (else told by a walk nearer and "
+                                                  "further at the start, or 1 m)."),
+    hfov: float = typer.Option(60.0, "--hfov", help="Horizontal field of view, degrees, of a camera without camera.json."),
+    save_camera: Optional[Path] = typer.Option(None, "--save-camera", help="Write the camera used (with --camera "
+                                               "auto: the fitted one) as camera.json."),
     subject: Optional[str] = typer.Option(None, "--subject", help="height=1.72,chest=0.92,weight=65 or auto."),
     body: Optional[str] = typer.Option(None, "--body", help="Body model id (see `treemocap bodies`)."),
     bvh: Optional[Path] = typer.Option(None, "--bvh", help="Also write the estimated joint angles as BVH."),
@@ -306,7 +314,9 @@ def track(
     if background_frames is not None and background_frames < 1:
         raise ValueError("--background-frames must be at least 1")
     job = TrackJob(input=input, out=out, background=background, background_frames=background_frames,
-                   camera=camera, subject=subject, body=body, bvh=bvh, overlay=overlay, show=show,
+                   camera=None if camera in (None, "auto") else Path(camera), camera_auto=camera == "auto",
+                   camera_height_m=camera_height, hfov_deg=hfov, save_camera=save_camera,
+                   subject=subject, body=body, bvh=bvh, overlay=overlay, show=show,
                    silhouettes=silhouettes, fps=fps, mocap=mocap, max_frames=max_frames, lag_s=lag,
                    **({} if adapt is None else {"adapt_s": adapt}),
                    tracker=TrackerConfig(distance=distance, dynamics=dynamics,
@@ -329,6 +339,8 @@ def track(
     for name, lo, hi, avg in summary.timing:
         t.add_row(name, f"{lo:.1f}", f"{hi:.1f}", f"{avg:.1f}")
     err.print(t)
+    if summary.camera_note:
+        err.print(summary.camera_note)
 
 
 @app.command()

@@ -14,9 +14,9 @@ import numpy as np
 
 from .background import ROBUST_OUTLIER_SD, BackgroundConfig, BackgroundModel
 from .body import BodyModel, get_body, select_body
-from .camera import Camera, default_camera
+from .camera import DEFAULT_HEIGHT_M, DEFAULT_HFOV_DEG, Camera, default_camera
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
-from .tracker import FrameResult, LagSmoother, Tracker, TrackerConfig, estimate_height
+from .tracker import FrameResult, LagSmoother, Tracker, TrackerConfig, calibrate_camera, estimate_height
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree
 from .video import VideoWriter, is_camera, iter_frames, open_source, person_mask, read_background, to_bgr
 
@@ -24,6 +24,11 @@ log = logging.getLogger(__name__)
 
 #: Frames used by ``--subject auto`` to measure the subject.
 AUTO_SUBJECT_FRAMES = 45
+#: Seconds of frames ``--camera auto`` fits the camera's pitch (and height) to.
+AUTO_CAMERA_S = 4.0
+#: ``--camera auto`` takes the camera height the frames tell only where the subject's distance
+#: ranged over this much (metres) in them; at one distance height and pitch trade.
+AUTO_CAMERA_DEPTH_RANGE_M = 1.0
 #: ``track``'s ``--lag`` for a video file or a frame folder, seconds: their output goes to
 #: files, where latency costs nothing. A live camera's output is causal (no lag).
 FILE_LAG_S = 0.3
@@ -45,6 +50,10 @@ class TrackJob:
     background: str | None = None
     background_frames: int | None = None
     camera: Path | None = None
+    camera_auto: bool = False  # fit the camera's pitch (and height) to the first frames
+    camera_height_m: float | None = None  # known camera height for camera_auto
+    save_camera: Path | None = None  # write the camera used (fitted or not) as camera.json
+    hfov_deg: float = DEFAULT_HFOV_DEG  # field of view of a camera not given by camera.json
     subject: str | None = None
     body: str | None = None
     bvh: Path | None = None
@@ -70,6 +79,7 @@ class TrackSummary:
     tree_path: Path
     size_factor: float = 1.0  # the subject's size over the body model's
     girth_px: int = 0  # sideways thinning of the silhouette (Tracker.girth_px)
+    camera_note: str | None = None  # what --camera auto fitted
 
 
 def default_lag(input: str) -> float:
@@ -189,6 +199,10 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     except StopIteration:
         raise ValueError(f"{job.input}: no frames") from None
     h, w = first.shape[:2]
+    if job.camera is not None and job.camera_auto:
+        raise ValueError("give --camera camera.json or --camera auto, not both")
+    if job.camera_height_m is not None and not (job.camera_auto and 0.1 <= job.camera_height_m <= 4.0):
+        raise ValueError("--camera-height goes with --camera auto and must be 0.1 to 4 m")
     if job.camera is not None:
         camera = Camera.load(job.camera)
         if (camera.width, camera.height) != (w, h):
@@ -197,7 +211,9 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                                  f"{job.input} frames are {w}x{h}")
             camera = camera.scaled(w, h)
     else:
-        camera = default_camera(w, h)
+        if not 20.0 <= job.hfov_deg <= 150.0:
+            raise ValueError(f"--hfov must be 20 to 150 degrees, got {job.hfov_deg}")
+        camera = default_camera(w, h, hfov_deg=job.hfov_deg)
 
     pending = [first]
     n_skip = 0
@@ -245,6 +261,11 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
         raise ValueError(f"--adapt must be >= 0 seconds, got {job.adapt_s}")
     learn_rate = min(1.0, LEARN_EVERY / (job.adapt_s * fps)) if job.adapt_s > 0 and bg is not None else 0.0
     body = _choose_body(job, camera, pending, frames_iter, masks_of, n_skip)
+    camera_note = None
+    if job.camera_auto:
+        camera, camera_note = _calibrated(job, camera, body, pending, frames_iter, masks_of, n_skip, fps)
+    if job.save_camera is not None:
+        camera.save(job.save_camera)
     tree, tree_path = get_tree(body, camera, mocap_dir=job.mocap, config=job.tree, progress=progress)
     lag = int(round(job.lag_s * fps))
     # a delayed output is smoothed with the frames after it instead of the causal filter
@@ -369,7 +390,51 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
         log.warning("the subject's height never showed whole in the picture: distances assume the %.2f m "
                     "body model %s; give --subject height=... if the subject's differs", body.height_m, body.id)
     return TrackSummary(n_frames, n_tracked, body.id, timing_table(ms), tree_path,
-                        size_factor=tracker.size_factor, girth_px=tracker.girth_px)
+                        size_factor=tracker.size_factor, girth_px=tracker.girth_px, camera_note=camera_note)
+
+
+def _calibrated(job: TrackJob, lens: Camera, body: BodyModel, pending: list, frames_iter, masks_of,
+                n_skip: int, fps: float) -> tuple[Camera, str]:
+    """``--camera auto``: ``lens`` placed as the first :data:`AUTO_CAMERA_S` seconds of the
+    subject standing or walking upright tell (:func:`calibrate_camera`); the frames are kept
+    for tracking."""
+    for f in frames_iter:
+        pending.append(f)
+        if len(pending) >= AUTO_CAMERA_S * fps:
+            break
+    masks = [masks_of(f, n_skip + i) for i, f in enumerate(pending)]
+    spec = parse_subject(job.subject) if job.subject else {}
+    height = spec.get("height")
+    if height is None and not job.body:
+        log.warning("--camera auto: the subject's height sets the scene's scale; assuming %.2f m "
+                    "(give --subject height=...)", body.height_m)
+    try:
+        fit = calibrate_camera(masks, lens, body, subject_height_m=height, camera_height_m=job.camera_height_m)
+        free = job.camera_height_m is None
+        if free and not (fit.height_measured and _depth_range(fit, masks) >= AUTO_CAMERA_DEPTH_RANGE_M):
+            # the subject stayed at one distance: the default height, and the pitch that goes with it
+            fit = calibrate_camera(masks, lens, body, subject_height_m=height, camera_height_m=DEFAULT_HEIGHT_M)
+            told = f"assumed {fit.height_m:.2f} m high (give --camera-height, or walk nearer and further at the start)"
+        else:
+            told = f"{fit.height_m:.2f} m high" + (" (told by the walk)" if free else "")
+    except ValueError as e:
+        raise ValueError(f"--camera auto: {e} in the first {len(masks)} frames of {job.input}; stand in "
+                         "full view at the start, or give --camera camera.json") from None
+    note = (f"camera fitted: {told}, pitched {fit.pitch_deg:.1f} degrees down, the subject {fit.distance_m:.1f} m "
+            f"away ({fit.frames} frames, top height RMS {fit.rms_m * 1e3:.0f} mm)")
+    log.info(note)
+    return fit.camera, note
+
+
+def _depth_range(fit, masks: list[np.ndarray]) -> float:
+    """How far apart, metres, the nearest and furthest upright silhouettes of ``masks`` stood for ``fit``'s camera."""
+    from .tracker import upright_extents
+
+    feet, _ = upright_extents(masks, 1.7)
+    cam = fit.camera.scaled(*TRACK_RESOLUTION)
+    r = np.linalg.norm((cam.ground_point(feet) - cam.center)[:, [0, 2]], axis=1)
+    r = r[np.isfinite(r)]
+    return float(np.percentile(r, 95) - np.percentile(r, 5)) if r.size else 0.0
 
 
 def _choose_body(job: TrackJob, camera: Camera, pending: list, frames_iter, masks_of, n_skip: int) -> BodyModel:
@@ -382,6 +447,9 @@ def _choose_body(job: TrackJob, camera: Camera, pending: list, frames_iter, mask
         return select_body(**spec)
     if job.subject is None:
         return select_body(height=1.70)
+    if job.camera_auto:
+        raise ValueError("--subject auto and --camera auto cannot go together (one silhouette tells the camera's "
+                         "pitch or the subject's height, not both): give --subject height=...")
     # auto: measure the subject on the first frames (kept for tracking)
     for f in frames_iter:
         pending.append(f)

@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from .body import PARTS, get_body, neutral_pose
-from .camera import Camera
+from .camera import Camera, CameraFit, default_camera, fit_camera, top_heights
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_coverage, render_labels, render_silhouettes
 from .silhouette import (DEFAULT_UNSURE_WEIGHT, DistanceConfig, distances, distances_each, frame_weights, level_weights,
@@ -1978,3 +1978,90 @@ def estimate_height(masks: list[np.ndarray], camera: Camera) -> float | None:
     gauge = HeightGauge(camera)
     hs = [h for h in map(gauge, masks) if h is not None]
     return float(np.median(hs)) if hs else None
+
+
+#: :func:`calibrate_camera`: fewest frames showing the subject whole and upright.
+CALIBRATION_MIN_FRAMES = 5
+
+
+def upright_extents(masks: list[np.ndarray], subject_height_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and top pixels (u, v) of the silhouettes that show a subject whole and upright.
+
+    Parameters
+    ----------
+    masks : list of (240, 320) bool ndarray
+    subject_height_m : float
+        For the head test (:func:`head_on_top`), the metres a pixel spans at the subject.
+
+    Returns
+    -------
+    feet, tops : (N, 2) float ndarray
+        Of the N silhouettes that touch no edge of the picture and have the head on top: the
+        lowest pixel (:func:`foot_pixels`) and the top row's middle, at the row's upper edge.
+    """
+    feet, tops = [], []
+    for mask in masks:
+        rows = np.flatnonzero(mask.sum(axis=1) >= 2)
+        if rows.size < 10 or rows[0] <= 1 or rows[-1] >= mask.shape[0] - 2 or at_picture_side(mask):
+            continue
+        if not head_on_top(mask, subject_height_m / (rows[-1] - rows[0] + 1)):
+            continue
+        foot = foot_pixels(mask[None])[0]
+        if np.all(np.isfinite(foot)):
+            feet.append(foot)
+            tops.append((np.flatnonzero(mask[rows[0]]).mean(), rows[0] - 0.5))
+    return np.array(feet, np.float64).reshape(-1, 2), np.array(tops, np.float64).reshape(-1, 2)
+
+
+def calibrate_camera(masks: list[np.ndarray], lens: Camera, body, *, subject_height_m: float | None = None,
+                     camera_height_m: float | None = None) -> CameraFit:
+    """The camera's height and pitch from silhouettes of a subject standing or walking upright.
+
+    The body model standing facing the camera gives where the lowest pixel's ground point
+    lies before the head and how high the top pixel reaches (:func:`top_heights`), first as
+    the level default camera sees it, then as the camera fitted to that sees it, and
+    :func:`treemocap.camera.fit_camera` fits the frames to them.
+
+    Parameters
+    ----------
+    masks : list of (240, 320) bool ndarray
+        Silhouettes at the tracking resolution.
+    lens : Camera
+        The camera's intrinsics at the input's resolution (its pose is not used).
+    body : BodyModel
+        The subject's body model; ``subject_height_m`` (default: the model's) scales it.
+    camera_height_m : float, optional
+        Known camera height (else fitted).
+
+    Returns
+    -------
+    CameraFit
+        Its camera has ``lens``'s resolution.
+
+    Raises
+    ------
+    ValueError
+        Where fewer than :data:`CALIBRATION_MIN_FRAMES` silhouettes show the subject whole
+        and upright.
+    """
+    scale = 1.0 if subject_height_m is None else subject_height_m / body.height_m
+    small = lens.scaled(*TRACK_RESOLUTION)
+    feet, tops = upright_extents(masks, body.height_m * scale)
+    if len(feet) < CALIBRATION_MIN_FRAMES:
+        raise ValueError(f"{len(feet)} of {len(masks)} frames show the subject whole and upright "
+                         f"(at least {CALIBRATION_MIN_FRAMES} needed)")
+    cam = default_camera(*TRACK_RESOLUTION)
+    cam = Camera(small.width, small.height, small.fx, small.fy, small.cx, small.cy, cam.R, cam.t)
+    for _ in range(2):
+        anchor, _ = canonical_anchor(cam)
+        standing = standing_silhouette(body, cam)
+        foot, top = upright_extents([standing], body.height_m)
+        if len(foot) == 0:
+            raise ValueError("calibrate_camera: the body model standing is not seen whole by the camera")
+        toe_m = float(-((cam.ground_point(foot[0]) - anchor) @ _horizontal(cam.R[2])))
+        top_m = float(top_heights(cam, foot, top, toe_m)[0][0])
+        fit = fit_camera(feet, tops, small, subject_top_m=top_m * scale, toe_m=toe_m * scale,
+                         camera_height_m=camera_height_m)
+        cam = fit.camera
+    big = fit.camera
+    return replace(fit, camera=Camera(lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy, big.R, big.t))

@@ -928,3 +928,44 @@ def test_a_lowest_pixel_where_legs_were_lost_frame_after_frame_stays_no_foot(sma
     tr._lost_row, tr._lost_frames = 175.0, LOST_ROW_FRAMES
     tr.ground_position(mask)
     assert tr._cut_row == 174.5 and tr._lost_frames == LOST_ROW_FRAMES + 1
+
+
+def _standing_at(body, cam, places):
+    from treemocap.body import neutral_pose, put_on_floor
+    from treemocap.mocap import heading, set_heading
+
+    poses = np.repeat(neutral_pose(arm_down_deg=70.0)[None], len(places), axis=0)
+    poses[:, 0], poses[:, 2] = np.asarray(places)[:, 0], np.asarray(places)[:, 1]
+    poses = put_on_floor(body, set_heading(poses, heading(poses)), per_frame=True)
+    return list(render_silhouettes(body, poses, cam.scaled(320, 240)))
+
+
+def test_calibrate_camera_from_rendered_silhouettes():
+    from treemocap.camera import pitched_camera
+    from treemocap.tracker import calibrate_camera
+
+    body = get_body("W06")
+    truth = pitched_camera(640, 480, height_m=1.6, pitch_deg=12.0, distance_m=3.2)
+    lens = default_camera(640, 480)
+    still = _standing_at(body, truth, [(0.0, 0.0)] * 4 + [(0.3, 0.2)] * 4)
+    known = calibrate_camera(still, lens, body, camera_height_m=1.6)
+    assert known.pitch_deg == pytest.approx(12.0, abs=0.7)
+    assert known.distance_m == pytest.approx(3.2, abs=0.15)
+    assert (known.camera.width, known.camera.height, known.camera.fx) == (640, 480, lens.fx)
+    walk = _standing_at(body, truth, [(x, z) for x, z in zip(np.linspace(-0.5, 0.5, 10), np.linspace(-1.0, 1.0, 10))])
+    fit = calibrate_camera(walk, lens, body)
+    assert fit.height_measured
+    assert fit.height_m == pytest.approx(1.6, abs=0.15) and fit.pitch_deg == pytest.approx(12.0, abs=2.0)
+    # the subject's height sets the scale: taken 10% taller, the same silhouettes stand further
+    tall = calibrate_camera(still, lens, body, subject_height_m=body.height_m * 1.1, camera_height_m=1.6)
+    assert tall.distance_m > known.distance_m * 1.05
+
+
+def test_calibrate_camera_needs_the_subject_whole():
+    from treemocap.tracker import calibrate_camera
+
+    cut = [np.zeros((240, 320), bool) for _ in range(8)]
+    for m in cut:
+        m[100:, 150:170] = True  # runs off the bottom edge
+    with pytest.raises(ValueError, match="whole and upright"):
+        calibrate_camera(cut, default_camera(), get_body("M04"))

@@ -1,6 +1,7 @@
 """End-to-end `treemocap track` on a short synthetic scene, and its bad-input errors."""
 
 import json
+import math
 import re
 import shutil
 
@@ -474,3 +475,38 @@ def test_a_larger_distractor_does_not_take_the_track(scene, tracked, tmp_path, t
     assert max(run("prefer")) < 0.03  # tracked as without the lamp (0.000 m when written)
     monkeypatch.setattr(background, "PREFER_SHARE", np.inf)  # the largest component, as before
     assert sum(np.isinf(run("largest"))) >= 10  # no pose fits the lamp's light: 15 frames lost
+
+
+def test_camera_auto_fits_a_pitched_camera(tmp_path, tiny_mocap):
+    from treemocap.camera import Camera, pitched_camera
+    from treemocap.evaluate import evaluate_scene
+    from treemocap.synth import SynthConfig, synthesize
+
+    truth = pitched_camera(320, 240, height_m=1.7, pitch_deg=14.0, distance_m=3.0)
+    scene = synthesize(tmp_path / "scene", motion="arm_swing",
+                       config=SynthConfig(width=320, height=240, body="W06", frames=(0, 24), seed=4,
+                                          background_frames=8, camera=truth))
+    body = ["--mocap", str(tiny_mocap), "--subject", "height=1.55"]
+    runs, said = {}, {}
+    for name, extra in (("auto", ["--camera", "auto", "--camera-height", "1.7",
+                                  "--save-camera", str(tmp_path / "fitted.json")]), ("default", [])):
+        out = tmp_path / f"{name}.jsonl"
+        res = runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
+                                  "--out", str(out), *body, *extra])
+        assert res.exit_code == 0, res.output
+        runs[name], said[name] = evaluate_scene(scene, out), " ".join(res.output.split())
+    assert "camera fitted: 1.70 m high" in said["auto"] and "camera fitted" not in said["default"]
+    fitted = Camera.load(tmp_path / "fitted.json")
+    assert math.degrees(math.asin(-fitted.R[2][1])) == pytest.approx(14.0, abs=1.0)
+    assert fitted.center[1] == pytest.approx(1.7)
+    assert runs["auto"].mpjpe_mm < 0.5 * runs["default"].mpjpe_mm, runs
+    assert runs["auto"].mpjpe_mm < 400
+
+
+def test_camera_auto_bad_inputs_exit_2(scene, tmp_path, tiny_mocap):
+    base = [str(scene.video), "--background", str(scene.background), "--out", str(tmp_path / "p.jsonl"),
+            "--mocap", str(tiny_mocap)]
+    assert "not both" in _fail(["track", *base, "--camera", "auto", "--subject", "auto"])
+    assert "--camera-height" in _fail(["track", *base, "--camera-height", "1.2"])
+    assert "--camera-height" in _fail(["track", *base, "--camera", "auto", "--camera-height", "12"])
+    assert "--hfov" in _fail(["track", *base, "--hfov", "5"])

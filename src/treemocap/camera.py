@@ -209,8 +209,11 @@ INDEPENDENT_FRAMES = 10
 CAMERA_HEIGHT_SD_M = 0.4
 PITCH_SD_DEG = 20.0
 #: The camera height counts as measured where its standard deviation from the frames alone is
-#: under this (the subject walked nearer or further; at one distance height and pitch trade).
+#: under HEIGHT_TOLD_SD_M and the subject's distance ranged over HEIGHT_TOLD_RANGE_M (5th to 95th
+#: percentile) in them: at one distance height and pitch trade, and the fit's own spread
+#: misses how a stride's lowest pixel differs from a stance's.
 HEIGHT_TOLD_SD_M = 0.1
+HEIGHT_TOLD_RANGE_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -225,6 +228,8 @@ class CameraFit:
         the ground (the camera stands that far along +z from the world origin).
     height_sd_m : float
         The camera height's standard deviation from the frames alone (inf where it was given).
+    distance_range_m : float
+        How far the subject's distance ranged over the frames (5th to 95th percentile), m.
     rms_m : float
         RMS of the frames' top heights about the subject's.
     frames : int
@@ -235,13 +240,14 @@ class CameraFit:
     pitch_deg: float
     distance_m: float
     height_sd_m: float
+    distance_range_m: float
     rms_m: float
     frames: int
 
     @property
     def height_measured(self) -> bool:
         """Whether the frames told the camera height (else it is the prior or the given one)."""
-        return self.height_sd_m < HEIGHT_TOLD_SD_M
+        return self.height_sd_m < HEIGHT_TOLD_SD_M and self.distance_range_m >= HEIGHT_TOLD_RANGE_M
 
 
 def top_heights(cam: Camera, feet: np.ndarray, tops: np.ndarray, toe_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -364,4 +370,5 @@ def fit_camera(feet: np.ndarray, tops: np.ndarray, lens: Camera, *, subject_top_
     distance = float(np.median(r)) + toe_m
     cam = _posed(lens, h, pitch, distance)
     rms = float(np.sqrt(np.mean((y - subject_top_m) ** 2)))
-    return CameraFit(cam, h, math.degrees(pitch), distance, sd, rms, int(keep.sum()))
+    spread = float(np.percentile(r, 95) - np.percentile(r, 5))
+    return CameraFit(cam, h, math.degrees(pitch), distance, sd, spread, rms, int(keep.sum()))

@@ -26,9 +26,6 @@ log = logging.getLogger(__name__)
 AUTO_SUBJECT_FRAMES = 45
 #: Seconds of frames ``--camera auto`` fits the camera's pitch (and height) to.
 AUTO_CAMERA_S = 4.0
-#: ``--camera auto`` takes the camera height the frames tell only where the subject's distance
-#: ranged over this much (metres) in them; at one distance height and pitch trade.
-AUTO_CAMERA_DEPTH_RANGE_M = 1.0
 #: ``track``'s ``--lag`` for a video file or a frame folder, seconds: their output goes to
 #: files, where latency costs nothing. A live camera's output is causal (no lag).
 FILE_LAG_S = 0.3
@@ -411,7 +408,7 @@ def _calibrated(job: TrackJob, lens: Camera, body: BodyModel, pending: list, fra
     try:
         fit = calibrate_camera(masks, lens, body, subject_height_m=height, camera_height_m=job.camera_height_m)
         free = job.camera_height_m is None
-        if free and not (fit.height_measured and _depth_range(fit, masks) >= AUTO_CAMERA_DEPTH_RANGE_M):
+        if free and not fit.height_measured:
             # the subject stayed at one distance: the default height, and the pitch that goes with it
             fit = calibrate_camera(masks, lens, body, subject_height_m=height, camera_height_m=DEFAULT_HEIGHT_M)
             told = f"assumed {fit.height_m:.2f} m high (give --camera-height, or walk nearer and further at the start)"
@@ -424,17 +421,6 @@ def _calibrated(job: TrackJob, lens: Camera, body: BodyModel, pending: list, fra
             f"away ({fit.frames} frames, top height RMS {fit.rms_m * 1e3:.0f} mm)")
     log.info(note)
     return fit.camera, note
-
-
-def _depth_range(fit, masks: list[np.ndarray]) -> float:
-    """How far apart, metres, the nearest and furthest upright silhouettes of ``masks`` stood for ``fit``'s camera."""
-    from .tracker import upright_extents
-
-    feet, _ = upright_extents(masks, 1.7)
-    cam = fit.camera.scaled(*TRACK_RESOLUTION)
-    r = np.linalg.norm((cam.ground_point(feet) - cam.center)[:, [0, 2]], axis=1)
-    r = r[np.isfinite(r)]
-    return float(np.percentile(r, 95) - np.percentile(r, 5)) if r.size else 0.0
 
 
 def _choose_body(job: TrackJob, camera: Camera, pending: list, frames_iter, masks_of, n_skip: int) -> BodyModel:

@@ -36,6 +36,22 @@ def main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progre
                         format="%(levelname)s %(name)s: %(message)s")
 
 
+def _camera_fields(camera: str | None, camera_height: float | None, hfov: float,
+                   save_camera: Path | None = None) -> dict:
+    """``TrackJob`` fields of the ``--camera`` (camera.json or auto), ``--camera-height``,
+    ``--hfov`` and ``--save-camera`` options."""
+    auto = camera == "auto"
+    return {"camera": None if camera is None or auto else Path(camera), "camera_auto": auto,
+            "camera_height_m": camera_height, "hfov_deg": hfov, "save_camera": save_camera}
+
+
+_CAMERA_HELP = ("camera.json, or auto: fit the camera's pitch (and height) to the first seconds of the subject "
+                "upright (default: a 60-degree webcam 1 m high, level, 3 m away).")
+_CAMERA_HEIGHT_HELP = ("With --camera auto: the camera's height above the floor, metres (else told by a walk "
+                       "nearer and further at the start, or 1 m).")
+_HFOV_HELP = "Horizontal field of view, degrees, of a camera without camera.json."
+
+
 # --- commands below; each parses, calls the library, prints ----------------------------
 
 
@@ -140,6 +156,10 @@ def score(
 def game(
     input: Optional[str] = typer.Argument(None, help="camera:N or a video file, tracked live."),
     background: Optional[str] = typer.Option(None, "--background", help="Empty-scene video or image for INPUT."),
+    camera: Optional[str] = typer.Option(None, "--camera", help=_CAMERA_HELP),
+    camera_height: Optional[float] = typer.Option(None, "--camera-height", help=_CAMERA_HEIGHT_HELP),
+    hfov: float = typer.Option(60.0, "--hfov", help=_HFOV_HELP),
+    subject: Optional[str] = typer.Option(None, "--subject", help="height=1.72,chest=0.92,weight=65 or auto."),
     poses: Optional[Path] = typer.Option(None, "--poses", help="Replay a recorded POSES.jsonl instead."),
     keyboard: bool = typer.Option(False, "--keyboard", help="Play with the keys (t, arrows, space)."),
     frames: Optional[int] = typer.Option(None, "--frames", min=1, help="Stop after N drawn frames."),
@@ -161,7 +181,8 @@ def game(
             source = game_mod.ReplaySource(poses)
         elif input is not None:
             source = game_mod.tracker_source(input, background=background,
-                                             background_frames=None if background else 30)
+                                             background_frames=None if background else 30, subject=subject,
+                                             **_camera_fields(camera, camera_height, hfov))
         else:
             source = None
         result = game_mod.run_game(source, keyboard=keyboard, frames=frames,
@@ -258,13 +279,9 @@ def track(
     background: Optional[str] = typer.Option(None, "--background", help="Video, image or folder of the empty scene; "
                                              "or INPUT itself where the subject crosses the view."),
     background_frames: Optional[int] = typer.Option(None, "--background-frames", help="Use the first N frames of INPUT as background."),
-    camera: Optional[str] = typer.Option(None, "--camera", help="camera.json, or auto: fit the camera's pitch (and "
-                                         "height) to the first seconds of the subject upright (default: a "
-                                         "60-degree webcam 1 m high, level, 3 m away)."),
-    camera_height: Optional[float] = typer.Option(None, "--camera-height", help="With --camera auto: the camera's "
-                                                  "height above the floor, metres (else told by a walk nearer and "
-                                                  "further at the start, or 1 m)."),
-    hfov: float = typer.Option(60.0, "--hfov", help="Horizontal field of view, degrees, of a camera without camera.json."),
+    camera: Optional[str] = typer.Option(None, "--camera", help=_CAMERA_HELP),
+    camera_height: Optional[float] = typer.Option(None, "--camera-height", help=_CAMERA_HEIGHT_HELP),
+    hfov: float = typer.Option(60.0, "--hfov", help=_HFOV_HELP),
     save_camera: Optional[Path] = typer.Option(None, "--save-camera", help="Write the camera used (with --camera "
                                                "auto: the fitted one) as camera.json."),
     subject: Optional[str] = typer.Option(None, "--subject", help="height=1.72,chest=0.92,weight=65 or auto."),
@@ -314,8 +331,7 @@ def track(
     if background_frames is not None and background_frames < 1:
         raise ValueError("--background-frames must be at least 1")
     job = TrackJob(input=input, out=out, background=background, background_frames=background_frames,
-                   camera=None if camera in (None, "auto") else Path(camera), camera_auto=camera == "auto",
-                   camera_height_m=camera_height, hfov_deg=hfov, save_camera=save_camera,
+                   **_camera_fields(camera, camera_height, hfov, save_camera),
                    subject=subject, body=body, bvh=bvh, overlay=overlay, show=show,
                    silhouettes=silhouettes, fps=fps, mocap=mocap, max_frames=max_frames, lag_s=lag,
                    **({} if adapt is None else {"adapt_s": adapt}),

@@ -212,3 +212,20 @@ def test_cli_game_replay_headless(tmp_path, skeleton):
 def test_cli_game_needs_an_input():
     r = CliRunner().invoke(app, ["game"])
     assert r.exit_code == 2 and "--keyboard" in r.stderr
+
+
+def test_cli_game_passes_the_camera_and_subject_to_the_tracker(monkeypatch):
+    import treemocap.game as game_mod
+
+    seen = {}
+
+    def fake_source(input, **kw):
+        seen.update(kw, input=input)
+        raise RuntimeError("no camera here")
+
+    monkeypatch.setattr(game_mod, "tracker_source", fake_source)
+    r = CliRunner().invoke(app, ["game", "camera:0", "--camera", "auto", "--camera-height", "1.3",
+                                 "--subject", "height=1.62"])
+    assert r.exit_code == 2 and "no camera here" in r.stderr
+    assert seen["input"] == "camera:0" and seen["camera_auto"] and seen["camera"] is None
+    assert seen["camera_height_m"] == 1.3 and seen["subject"] == "height=1.62" and seen["background_frames"] == 30

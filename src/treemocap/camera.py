@@ -225,7 +225,8 @@ class CameraFit:
     camera : Camera
     height_m, pitch_deg, distance_m : float
         Camera height above the ground, pitch down, and the subject's median distance along
-        the ground (the camera stands that far along +z from the world origin).
+        the ground. The camera stands where the default one does, ``DEFAULT_DISTANCE_M``
+        along +z from the world origin, looking along -z: the world frame is the default's.
     height_sd_m : float
         The camera height's standard deviation from the frames alone (inf where it was given).
     distance_range_m : float
@@ -281,10 +282,9 @@ def top_heights(cam: Camera, feet: np.ndarray, tops: np.ndarray, toe_m: float) -
     return c[1] + st * dt[:, 1], r
 
 
-def _posed(lens: Camera, height_m: float, pitch_rad: float, distance_m: float = DEFAULT_DISTANCE_M) -> Camera:
-    """``lens`` (intrinsics) placed as :func:`pitched_camera` places a camera."""
-    placed = pitched_camera(lens.width, lens.height, height_m=height_m, pitch_deg=math.degrees(pitch_rad),
-                            distance_m=distance_m)
+def _posed(lens: Camera, height_m: float, pitch_rad: float) -> Camera:
+    """``lens`` (intrinsics) placed as :func:`pitched_camera` places a camera (``DEFAULT_DISTANCE_M`` away)."""
+    placed = pitched_camera(lens.width, lens.height, height_m=height_m, pitch_deg=math.degrees(pitch_rad))
     return Camera(lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy, placed.R, placed.t)
 
 
@@ -368,7 +368,7 @@ def fit_camera(feet: np.ndarray, tops: np.ndarray, lens: Camera, *, subject_top_
         if abs(np.linalg.det(info)) > 1e-12:
             sd = float(math.sqrt(max(np.linalg.inv(info)[0, 0], 0.0)))
     distance = float(np.median(r)) + toe_m
-    cam = _posed(lens, h, pitch, distance)
+    cam = _posed(lens, h, pitch)
     rms = float(np.sqrt(np.mean((y - subject_top_m) ** 2)))
     spread = float(np.percentile(r, 95) - np.percentile(r, 5))
     return CameraFit(cam, h, math.degrees(pitch), distance, sd, spread, rms, int(keep.sum()))

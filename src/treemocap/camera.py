@@ -282,10 +282,11 @@ def top_heights(cam: Camera, feet: np.ndarray, tops: np.ndarray, toe_m: float) -
     return c[1] + st * dt[:, 1], r
 
 
-def _posed(lens: Camera, height_m: float, pitch_rad: float) -> Camera:
-    """``lens`` (intrinsics) placed as :func:`pitched_camera` places a camera (``DEFAULT_DISTANCE_M`` away)."""
-    placed = pitched_camera(lens.width, lens.height, height_m=height_m, pitch_deg=math.degrees(pitch_rad))
-    return Camera(lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy, placed.R, placed.t)
+def placed(lens: Camera, height_m: float, pitch_deg: float) -> Camera:
+    """``lens``'s picture and intrinsics where :func:`pitched_camera` puts a camera
+    (``DEFAULT_DISTANCE_M`` from the world origin)."""
+    at = pitched_camera(lens.width, lens.height, height_m=height_m, pitch_deg=pitch_deg)
+    return Camera(lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy, at.R, at.t)
 
 
 def fit_camera(feet: np.ndarray, tops: np.ndarray, lens: Camera, *, subject_top_m: float, toe_m: float,
@@ -334,7 +335,7 @@ def fit_camera(feet: np.ndarray, tops: np.ndarray, lens: Camera, *, subject_top_
 
     def misfit(x: np.ndarray) -> np.ndarray:
         h, pitch = unpack(x)
-        y, _ = top_heights(_posed(lens, h, pitch), feet, tops, toe_m)
+        y, _ = top_heights(placed(lens, h, math.degrees(pitch)), feet, tops, toe_m)
         return np.nan_to_num((y - subject_top_m) / TOP_SD_M, nan=1e3)
 
     def residuals(x: np.ndarray, keep: np.ndarray, robust: bool = False) -> np.ndarray:
@@ -360,7 +361,7 @@ def fit_camera(feet: np.ndarray, tops: np.ndarray, lens: Camera, *, subject_top_
         raise ValueError("no camera explains the silhouettes as a subject of the given height")
     sol = least_squares(residuals, sol.x, bounds=(lo, hi), args=(keep,))
     h, pitch = unpack(sol.x)
-    y, r = top_heights(_posed(lens, h, pitch), feet[keep], tops[keep], toe_m)
+    y, r = top_heights(placed(lens, h, math.degrees(pitch)), feet[keep], tops[keep], toe_m)
     sd = math.inf
     if not fixed:
         J = sol.jac[:-2]  # the frames' rows alone
@@ -368,7 +369,7 @@ def fit_camera(feet: np.ndarray, tops: np.ndarray, lens: Camera, *, subject_top_
         if abs(np.linalg.det(info)) > 1e-12:
             sd = float(math.sqrt(max(np.linalg.inv(info)[0, 0], 0.0)))
     distance = float(np.median(r)) + toe_m
-    cam = _posed(lens, h, pitch)
+    cam = placed(lens, h, math.degrees(pitch))
     rms = float(np.sqrt(np.mean((y - subject_top_m) ** 2)))
     spread = float(np.percentile(r, 95) - np.percentile(r, 5))
     return CameraFit(cam, h, math.degrees(pitch), distance, sd, spread, rms, int(keep.sum()))

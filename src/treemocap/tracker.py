@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from .body import PARTS, get_body, neutral_pose
-from .camera import Camera, CameraFit, default_camera, fit_camera, top_heights
+from .camera import DEFAULT_HEIGHT_M, Camera, CameraFit, fit_camera, placed, top_heights
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_coverage, render_labels, render_silhouettes
 from .silhouette import (DEFAULT_UNSURE_WEIGHT, DistanceConfig, distances, distances_each, frame_weights, level_weights,
@@ -2050,18 +2050,18 @@ def calibrate_camera(masks: list[np.ndarray], lens: Camera, body, *, subject_hei
     if len(feet) < CALIBRATION_MIN_FRAMES:
         raise ValueError(f"{len(feet)} of {len(masks)} frames show the subject whole and upright "
                          f"(at least {CALIBRATION_MIN_FRAMES} needed)")
-    cam = default_camera(*TRACK_RESOLUTION)
-    cam = Camera(small.width, small.height, small.fx, small.fy, small.cx, small.cy, cam.R, cam.t)
+    height, pitch = DEFAULT_HEIGHT_M, 0.0
+    toe_m = top_m = None
     for _ in range(2):
-        anchor, _ = canonical_anchor(cam)
+        cam = placed(small, height, pitch)
         standing = standing_silhouette(body, cam)
         foot, top = upright_extents([standing], body.height_m)
-        if len(foot) == 0:
-            raise ValueError("calibrate_camera: the body model standing is not seen whole by the camera")
-        toe_m = float(-((cam.ground_point(foot[0]) - anchor) @ _horizontal(cam.R[2])))
-        top_m = float(top_heights(cam, foot, top, toe_m)[0][0])
+        if len(foot):  # else (a steep view) keep the level camera's
+            toe_m = float(-((cam.ground_point(foot[0]) - canonical_anchor(cam)[0]) @ _horizontal(cam.R[2])))
+            top_m = float(top_heights(cam, foot, top, toe_m)[0][0])
+        if toe_m is None:
+            raise ValueError("the body model standing is not seen whole by the default camera")
         fit = fit_camera(feet, tops, small, subject_top_m=top_m * scale, toe_m=toe_m * scale,
                          camera_height_m=camera_height_m)
-        cam = fit.camera
-    big = fit.camera
-    return replace(fit, camera=Camera(lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy, big.R, big.t))
+        height, pitch = fit.height_m, fit.pitch_deg
+    return replace(fit, camera=placed(lens, height, pitch))

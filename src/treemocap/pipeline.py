@@ -415,8 +415,8 @@ def _calibrated(job: TrackJob, lens: Camera, body: BodyModel, pending: list, fra
         else:
             told = f"{fit.height_m:.2f} m high" + (" (told by the walk)" if free else "")
     except ValueError as e:
-        raise ValueError(f"--camera auto: {e} in the first {len(masks)} frames of {job.input}; stand in "
-                         "full view at the start, or give --camera camera.json") from None
+        raise ValueError(f"--camera auto on {job.input}: {e}; stand in full view for the first "
+                         f"{AUTO_CAMERA_S:g} s, or give --camera camera.json") from None
     note = (f"camera fitted: {told}, pitched {fit.pitch_deg:.1f} degrees down, the subject {fit.distance_m:.1f} m "
             f"away ({fit.frames} frames, top height RMS {fit.rms_m * 1e3:.0f} mm)")
     log.info(note)

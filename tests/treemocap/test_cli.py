@@ -510,3 +510,12 @@ def test_camera_auto_bad_inputs_exit_2(scene, tmp_path, tiny_mocap):
     assert "--camera-height" in _fail(["track", *base, "--camera-height", "1.2"])
     assert "--camera-height" in _fail(["track", *base, "--camera", "auto", "--camera-height", "12"])
     assert "--hfov" in _fail(["track", *base, "--hfov", "5"])
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    for i in range(6):  # a subject whose legs run off the picture's bottom edge
+        m = np.zeros((240, 320), np.uint8)
+        m[80:, 150:170] = 255
+        cv2.imwrite(str(cut / f"{i:04d}.png"), m)
+    said = _fail(["track", str(cut), "--silhouettes", "--camera", "auto", "--out", str(tmp_path / "c.jsonl"),
+                  "--mocap", str(tiny_mocap)])
+    assert "whole and upright" in said and "--camera camera.json" in said

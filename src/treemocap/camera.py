@@ -6,6 +6,10 @@ World: metres, right-handed, y up, ground plane y = 0. Camera: OpenCV (x right, 
 z forward); ``Xc = R @ X + t``; ``u = fx * Xc[0] / Xc[2] + cx``, ``v = fy * Xc[1] / Xc[2] + cy``.
 Pixels are (x, y) = (u, v), origin at the top-left pixel's corner... centre conventions follow
 OpenCV: pixel (u, v) covers [u - 0.5, u + 0.5] around integer u.
+
+Cameras without a camera.json: :func:`default_camera` (the documented webcam),
+:func:`pitched_camera` (level-rolled, any height and pitch), and :func:`fit_camera`, which
+finds height and pitch from the lowest and top pixels of an upright subject of known height.
 """
 
 from __future__ import annotations

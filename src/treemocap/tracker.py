@@ -15,6 +15,9 @@ over the first frames (the standing height the silhouette shows against the mode
 and then fixed, which scales the warp and the reported joints about the ground point. A
 silhouette wider than the model's (loose clothes, a fuller body) is likewise measured and
 then thinned sideways before it is matched (:meth:`Tracker._measure_girth`).
+
+Where no camera.json is given, the camera's pitch (and, from a walk, its height) can be fitted
+to the first silhouettes of the subject upright (:func:`calibrate_camera`).
 """
 
 from __future__ import annotations

@@ -361,6 +361,38 @@ def track(
 
 @app.command()
 @user_errors
+def calibrate(
+    input: str = typer.Argument(..., help="Video file, folder of numbered frames, or camera:N."),
+    out: Path = typer.Option(..., "--out", help="camera.json to write."),
+    background: Optional[str] = typer.Option(None, "--background", help="Video, image or folder of the empty scene."),
+    background_frames: Optional[int] = typer.Option(None, "--background-frames", help="Use the first N frames of INPUT as background."),
+    silhouettes: bool = typer.Option(False, "--silhouettes", help="INPUT holds binary person masks."),
+    fps: Optional[float] = typer.Option(None, "--fps", help="Frame rate of a frame folder (default 30)."),
+    subject: Optional[str] = typer.Option(None, "--subject", help="height=1.72,chest=0.92,weight=65 (the height sets the scale)."),
+    body: Optional[str] = typer.Option(None, "--body", help="Body model id (see `treemocap bodies`)."),
+    camera_height: Optional[float] = typer.Option(None, "--camera-height", help=_CAMERA_HEIGHT_HELP),
+    hfov: float = typer.Option(60.0, "--hfov", help=_HFOV_HELP),
+) -> None:
+    """Fit the camera's pitch (and height) to the first seconds of the subject upright; write camera.json.
+
+    The same fit as `track --camera auto`, without tracking: give the result to `track --camera`.
+    """
+    import os
+
+    from .pipeline import TrackJob, run_track
+
+    if background_frames is not None and background_frames < 1:
+        raise ValueError("--background-frames must be at least 1")
+    job = TrackJob(input=input, out=Path(os.devnull), background=background, background_frames=background_frames,
+                   silhouettes=silhouettes, fps=fps, subject=subject, body=body, calibrate_only=True,
+                   **_camera_fields("auto", camera_height, hfov, out))
+    summary = run_track(job)
+    print(summary.camera_note)
+    print(f"wrote {out}")
+
+
+@app.command()
+@user_errors
 def demo(
     out: Path = typer.Option(Path("demo_out"), "--out", help="Folder for the scene and the results."),
     clip: Optional[str] = typer.Option("06_02", "--clip", help="Held-out mocap clip to perform."),

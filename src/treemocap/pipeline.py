@@ -51,6 +51,7 @@ class TrackJob:
     camera_height_m: float | None = None  # known camera height for camera_auto
     save_camera: Path | None = None  # write the camera used (fitted or not) as camera.json
     hfov_deg: float = DEFAULT_HFOV_DEG  # field of view of a camera not given by camera.json
+    calibrate_only: bool = False  # stop once the camera is fitted and saved (``treemocap calibrate``)
     subject: str | None = None
     body: str | None = None
     bvh: Path | None = None
@@ -263,6 +264,9 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
         camera, camera_note = _calibrated(job, camera, body, pending, frames_iter, masks_of, n_skip, fps)
     if job.save_camera is not None:
         camera.save(job.save_camera)
+    if job.calibrate_only:
+        src.release()
+        return TrackSummary(0, 0, body.id, [], Path(), camera_note=camera_note)
     tree, tree_path = get_tree(body, camera, mocap_dir=job.mocap, config=job.tree, progress=progress)
     lag = int(round(job.lag_s * fps))
     # a delayed output is smoothed with the frames after it instead of the causal filter

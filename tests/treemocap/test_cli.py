@@ -501,6 +501,12 @@ def test_camera_auto_fits_a_pitched_camera(tmp_path, tiny_mocap):
     assert fitted.center[1] == pytest.approx(1.7)
     assert runs["auto"].mpjpe_mm < 0.5 * runs["default"].mpjpe_mm, runs
     assert runs["auto"].mpjpe_mm < 400
+    # `calibrate` fits the same camera without tracking
+    res = runner.invoke(app, ["calibrate", str(scene.video), "--background", str(scene.background),
+                              "--subject", "height=1.55", "--camera-height", "1.7", "--out", str(tmp_path / "cal.json")])
+    assert res.exit_code == 0, res.output
+    assert "camera fitted: 1.70 m high" in " ".join(res.output.split())
+    assert Camera.load(tmp_path / "cal.json").to_dict() == fitted.to_dict()
 
 
 def test_camera_auto_bad_inputs_exit_2(scene, tmp_path, tiny_mocap):

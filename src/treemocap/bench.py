@@ -49,7 +49,7 @@ import numpy as np
 from . import evaluate as ev
 from .background import BackgroundModel
 from .body import get_body
-from .camera import default_camera
+from .camera import DEFAULT_HEIGHT_M, Camera, default_camera, placed
 from .pipeline import FILE_LAG_S, TrackJob, default_lag, run_track, shrink_to_track
 from .skeleton import CONTRACT_NAMES
 from .tracker import Tracker, TrackerConfig, arm_libraries_of
@@ -224,8 +224,37 @@ QUICK_SCENES: tuple[BenchScene, ...] = (
                about="start of a turn around"),
 )
 
-#: ``only`` names Figure 4 with this.
+
+
+@dataclass(frozen=True)
+class CalibrationScene(BenchScene):
+    """A scene seen by another camera than the suite's, for ``--camera auto``'s fit
+    (``treemocap calibrate``): the suite's lens at ``camera_height_m``, pitched
+    ``camera_pitch_deg`` down."""
+
+    camera_height_m: float = DEFAULT_HEIGHT_M
+    camera_pitch_deg: float = 0.0
+
+    @property
+    def camera(self) -> Camera:
+        return placed(BASE_CAMERA.scaled(*self.size), self.camera_height_m, self.camera_pitch_deg)
+
+
+#: The camera fit on a subject standing (the game's gestures' first seconds) before a camera
+#: high up and pitched down and before a low level one, and on a walk towards the high one.
+CALIBRATION_SCENES: tuple[CalibrationScene, ...] = (
+    CalibrationScene("camera_high", motion="mixed", body="W07", frames=(0, 150), seed=21, camera_height_m=2.0,
+                     camera_pitch_deg=20.0, about="standing before a camera 2 m high, pitched 20 degrees down"),
+    CalibrationScene("camera_low", motion="mixed", body="M10", frames=(0, 150), seed=22, camera_height_m=0.6,
+                     about="standing (and crouching) before a camera 0.6 m high, level"),
+    CalibrationScene("camera_walk", clip="08_04", body="M06", offset=(0.0, -1.8), seed=23, camera_height_m=2.0,
+                     camera_pitch_deg=20.0, about="walking towards a camera 2 m high, pitched 20 degrees down"),
+)
+QUICK_CALIBRATION_SCENES = (dataclasses.replace(CALIBRATION_SCENES[0], name="quick_camera_high", frames=(0, 30)),)
+
+#: ``only`` names Figure 4 and the camera fit with these.
 FIGURE4 = "figure4"
+CALIBRATION = "camera"
 
 
 @dataclass(frozen=True)
@@ -407,6 +436,9 @@ class BenchResult:
         Per tracked body: the tree's pose and node counts, build seconds and file name.
     live : Metrics or None
         Like ``overall``, tracked live (``track --lag 0``).
+    calibration : list of dict
+        Per :data:`CALIBRATION_SCENES` scene: its camera and the fits given its height and
+        without (:func:`run_calibration`); empty when not run.
     """
 
     scenes: list
@@ -419,6 +451,7 @@ class BenchResult:
     quick: bool = False
     tree_info: dict = field(default_factory=dict)
     live: ev.Metrics | None = None
+    calibration: list = field(default_factory=list)
 
 
 def machine_info() -> dict:
@@ -492,7 +525,8 @@ def prepare_scene(spec: BenchScene | Fig4Run, folder: str | Path, *, mocap_dir: 
         scene = synthesize(folder, poses=poses, config=cfg, progress=progress)
     else:
         cfg = SynthConfig(width=spec.size[0], height=spec.size[1], fps=FPS, body=spec.body,
-                          camera=BASE_CAMERA.scaled(*spec.size), frames=spec.frames, hide=spec.hide,
+                          camera=spec.camera if isinstance(spec, CalibrationScene) else BASE_CAMERA.scaled(*spec.size),
+                          frames=spec.frames, hide=spec.hide,
                           seed=spec.seed, yaw_deg=spec.yaw, offset=spec.offset, loose=spec.loose)
         source = {"clip": spec.clip} if spec.clip else {"motion": spec.motion}
         scene = synthesize(folder, **source, config=cfg, mocap_directory=mocap_dir, progress=progress)
@@ -722,14 +756,45 @@ def run_figure4(runs: tuple[Fig4Run, ...], tree_path: str | Path, work_dir: str 
 
 # --- the whole bench ----------------------------------------------------------------------
 
-def _select(only: tuple[str, ...] | None, scenes: tuple[BenchScene, ...]) -> tuple[tuple[BenchScene, ...], bool]:
+def _select(only: tuple[str, ...] | None, scenes: tuple[BenchScene, ...]) -> tuple[tuple[BenchScene, ...], bool, bool]:
+    """The scenes, whether Figure 4 runs and whether the camera fit does."""
     if only is None:
-        return scenes, True
+        return scenes, True, True
     names = {s.name for s in scenes}
     for n in only:
-        if n not in names and n != FIGURE4:
-            raise ValueError(f"only: unknown scene {n!r}; choose from {', '.join(sorted(names))} or {FIGURE4}")
-    return tuple(s for s in scenes if s.name in only), FIGURE4 in only
+        if n not in names and n not in (FIGURE4, CALIBRATION):
+            raise ValueError(f"only: unknown scene {n!r}; choose from {', '.join(sorted(names))}, "
+                             f"{FIGURE4} or {CALIBRATION}")
+    return tuple(s for s in scenes if s.name in only), FIGURE4 in only, CALIBRATION in only
+
+
+def run_calibration(specs: tuple[CalibrationScene, ...], work: Path, *, mocap_dir=None,
+                    progress: Progress | None = None) -> list[dict]:
+    """``--camera auto``'s fit (``treemocap calibrate``) on each scene, given the camera's
+    height and not, the subject's height given.
+
+    Returns
+    -------
+    list of dict
+        ``{"scene", "about", "height_m", "pitch_deg"}`` (the truth) with ``"given"`` and
+        ``"free"``: ``{"height_m", "pitch_deg", "told", "frames"}`` (``told``: the frames told
+        the height; else it was given or assumed).
+    """
+    rows = []
+    for spec in specs:
+        scene = prepare_scene(spec, work / "scenes" / spec.name, mocap_dir=mocap_dir,
+                              progress=(lambda d, n, s=spec.name: progress(f"synth {s}", d, n)) if progress else None)
+        row = {"scene": spec.name, "about": spec.about, "height_m": spec.camera_height_m,
+               "pitch_deg": spec.camera_pitch_deg}
+        for key, given in (("given", spec.camera_height_m), ("free", None)):
+            job = TrackJob(input=str(scene.video), background=str(scene.background), out=Path(os.devnull),
+                           subject=f"height={get_body(spec.body).height_m}", camera_auto=True,
+                           camera_height_m=given, calibrate_only=True)
+            fit = run_track(job).camera_fit
+            row[key] = {"height_m": fit.height_m, "pitch_deg": fit.pitch_deg, "told": fit.height_measured,
+                        "frames": fit.frames}
+        rows.append(row)
+    return rows
 
 
 def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...] | None = None,
@@ -769,7 +834,7 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
     for old in out.glob("still_*.jpg"):  # of scenes this run may not have
         old.unlink()
     work = Path(work_dir) if work_dir is not None else cache_dir() / "bench"
-    scenes, with_fig4 = _select(only, QUICK_SCENES if quick else SCENES)
+    scenes, with_fig4, with_calibration = _select(only, QUICK_SCENES if quick else SCENES)
     wall: dict[str, float] = {}
 
     t0 = time.perf_counter()
@@ -827,6 +892,10 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
         if fig4["worker_peak_mb"]:
             peak["figure 4 worker"] = fig4["worker_peak_mb"]
     wall["figure4"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    calibration = run_calibration(QUICK_CALIBRATION_SCENES if quick else CALIBRATION_SCENES, work,
+                                  mocap_dir=mocap_dir, progress=progress) if with_calibration else []
+    wall["camera"] = time.perf_counter() - t0
 
     overall = None
     timing = []
@@ -839,7 +908,7 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
         timing = timing_table({k: [v for r in results for v in r.ms[k].tolist() if math.isfinite(v)]
                                for k in ("capture", "pose", "total")})
     result = BenchResult(results, overall, timing, fig4, peak, machine_info(), wall, quick,
-                         {b: info for b, (_, info) in trees.items()}, live_metrics)
+                         {b: info for b, (_, info) in trees.items()}, live_metrics, calibration)
     t0 = time.perf_counter()
     wall["total"] = time.perf_counter() - t_start  # before the report: it goes into it
     write_report(result, out)
@@ -925,6 +994,22 @@ def _fig4_rows(result: BenchResult) -> tuple[list[str], list[list[str]]]:
         rows.append([about] + [_f(float(np.nanmean([e.get(f"{label} {key}", np.nan) for e in f["runs"]])), fmt)
                                for label in f["configs"]])
     return header, rows
+
+
+_CALIBRATION_ABOUT = ("`track --camera auto` (`treemocap calibrate`) on the first 4 s of scenes seen by other "
+                      "cameras, the subject's height given; with the camera's height given, the pitch is fitted; "
+                      "without it, the height is told by a walk nearer and further, else taken as 1 m.")
+CALIBRATION_COLUMNS = ("scene", "camera", "given its height: pitch", "without: height", "without: pitch")
+
+
+def _calibration_rows(result: BenchResult) -> list[list[str]]:
+    rows = []
+    for r in result.calibration:
+        g, f = r["given"], r["free"]
+        rows.append([r["scene"], f"{r['height_m']:.2f} m, {r['pitch_deg']:.1f} deg",
+                     f"{g['pitch_deg']:.1f} deg ({g['frames']} frames)",
+                     f"{f['height_m']:.2f} m ({'told' if f['told'] else 'taken'})", f"{f['pitch_deg']:.1f} deg"])
+    return rows
 
 
 _FIG4_RUNS_ABOUT = "Each cell: the run's class in 3D / in the image plane."
@@ -1118,6 +1203,7 @@ def _results_json(result: BenchResult) -> dict:
                     "frame_error_mm": [None if not math.isfinite(v) else round(v * 1e3, 1)
                                        for v in r.frame_error_m.tolist()]} for r in result.scenes],
         "figure4": result.figure4,
+        "calibration": result.calibration,
         "thresholds": {"lost_m": ev.LOST_M, "recovered_m": ev.RECOVERED_M, "pck_fraction": ev.PCK_FRACTION,
                        "fig4_success_m": FIG4_SUCCESS_M, "fig4_success_fraction": FIG4_SUCCESS_FRACTION,
                        "fig4_lost_m": FIG4_LOST_M, "fig4_fail_fraction": FIG4_FAIL_FRACTION, "fig4_tail": FIG4_TAIL},
@@ -1166,6 +1252,8 @@ def write_report(result: BenchResult, out_dir: str | Path) -> tuple[Path, Path]:
     gestures = _gesture_rows(result)
     if gestures:
         md += ["## Gestures", "", _GESTURE_ABOUT, "", _md_table(GESTURE_COLUMNS, gestures), ""]
+    if result.calibration:
+        md += ["## Camera fit", "", _CALIBRATION_ABOUT, "", _md_table(CALIBRATION_COLUMNS, _calibration_rows(result)), ""]
     md += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
     if result.figure4:
         md += ["## Figure 4 runs", "", _FIG4_RUNS_ABOUT, "", _md_table(*_fig4_run_rows(result)), ""]
@@ -1202,6 +1290,9 @@ def write_report(result: BenchResult, out_dir: str | Path) -> tuple[Path, Path]:
                                    [[r.scene.name, r.scene.source, r.scene.about] for r in result.scenes])]
     if gestures:
         h += ["<h2>Gestures</h2>", f"<p>{html.escape(_GESTURE_ABOUT)}</p>", table(GESTURE_COLUMNS, gestures)]
+    if result.calibration:
+        h += ["<h2>Camera fit</h2>", f"<p>{html.escape(_CALIBRATION_ABOUT)}</p>",
+              table(CALIBRATION_COLUMNS, _calibration_rows(result))]
     h += ["<h2>Plots</h2>"] + [f"<p><img src='{p}'></p>" for p in plots]
     if stills:
         h += ["<h2>Best and worst frames</h2><p>Estimate drawn over the frame; true joints as green circles.</p>"]

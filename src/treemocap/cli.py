@@ -485,7 +485,7 @@ def bench(
     out: Path = typer.Option(Path("report"), "--out", help="Report folder (index.html, report.md, plots)."),
     quick: bool = typer.Option(False, "--quick", help="Two short scenes and four short Figure 4 runs."),
     mocap: Optional[Path] = typer.Option(None, "--mocap", help="Mocap BVH folder (trees and clips)."),
-    only: Optional[str] = typer.Option(None, "--only", help="Comma-separated scene names (and/or figure4)."),
+    only: Optional[str] = typer.Option(None, "--only", help="Comma-separated scene names (and/or figure4, camera)."),
     readme: Optional[Path] = typer.Option(None, "--readme",
                                           help="README.md to refresh (default: ./README.md unless --quick)."),
     work: Optional[Path] = typer.Option(None, "--work", help="Scene and tracking folder (default: <cache>/bench)."),

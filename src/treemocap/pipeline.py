@@ -14,7 +14,7 @@ import numpy as np
 
 from .background import ROBUST_OUTLIER_SD, BackgroundConfig, BackgroundModel
 from .body import BodyModel, get_body, select_body
-from .camera import DEFAULT_HEIGHT_M, DEFAULT_HFOV_DEG, Camera, default_camera
+from .camera import DEFAULT_HEIGHT_M, DEFAULT_HFOV_DEG, Camera, CameraFit, default_camera
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
 from .tracker import FrameResult, LagSmoother, Tracker, TrackerConfig, calibrate_camera, estimate_height
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree
@@ -78,6 +78,7 @@ class TrackSummary:
     size_factor: float = 1.0  # the subject's size over the body model's
     girth_px: int = 0  # sideways thinning of the silhouette (Tracker.girth_px)
     camera_note: str | None = None  # what --camera auto fitted
+    camera_fit: CameraFit | None = None  # and the fit itself
 
 
 def default_lag(input: str) -> float:
@@ -259,14 +260,15 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
         raise ValueError(f"--adapt must be >= 0 seconds, got {job.adapt_s}")
     learn_rate = min(1.0, LEARN_EVERY / (job.adapt_s * fps)) if job.adapt_s > 0 and bg is not None else 0.0
     body = _choose_body(job, camera, pending, frames_iter, masks_of, n_skip)
-    camera_note = None
+    fit = camera_note = None
     if job.camera_auto:
-        camera, camera_note = _calibrated(job, camera, body, pending, frames_iter, masks_of, n_skip, fps)
+        fit, camera_note = _calibrated(job, camera, body, pending, frames_iter, masks_of, n_skip, fps)
+        camera = fit.camera
     if job.save_camera is not None:
         camera.save(job.save_camera)
     if job.calibrate_only:
         src.release()
-        return TrackSummary(0, 0, body.id, [], Path(), camera_note=camera_note)
+        return TrackSummary(0, 0, body.id, [], Path(), camera_note=camera_note, camera_fit=fit)
     tree, tree_path = get_tree(body, camera, mocap_dir=job.mocap, config=job.tree, progress=progress)
     lag = int(round(job.lag_s * fps))
     # a delayed output is smoothed with the frames after it instead of the causal filter
@@ -391,11 +393,12 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
         log.warning("the subject's height never showed whole in the picture: distances assume the %.2f m "
                     "body model %s; give --subject height=... if the subject's differs", body.height_m, body.id)
     return TrackSummary(n_frames, n_tracked, body.id, timing_table(ms), tree_path,
-                        size_factor=tracker.size_factor, girth_px=tracker.girth_px, camera_note=camera_note)
+                        size_factor=tracker.size_factor, girth_px=tracker.girth_px, camera_note=camera_note,
+                        camera_fit=fit)
 
 
 def _calibrated(job: TrackJob, lens: Camera, body: BodyModel, pending: list, frames_iter, masks_of,
-                n_skip: int, fps: float) -> tuple[Camera, str]:
+                n_skip: int, fps: float) -> tuple[CameraFit, str]:
     """``--camera auto``: ``lens`` placed as the first :data:`AUTO_CAMERA_S` seconds of the
     subject standing or walking upright tell (:func:`calibrate_camera`); the frames are kept
     for tracking."""
@@ -424,7 +427,7 @@ def _calibrated(job: TrackJob, lens: Camera, body: BodyModel, pending: list, fra
     note = (f"camera fitted: {told}, pitched {fit.pitch_deg:.1f} degrees down, the subject {fit.distance_m:.1f} m "
             f"away ({fit.frames} frames, top height RMS {fit.rms_m * 1e3:.0f} mm)")
     log.info(note)
-    return fit.camera, note
+    return fit, note
 
 
 def _choose_body(job: TrackJob, camera: Camera, pending: list, frames_iter, masks_of, n_skip: int) -> BodyModel:

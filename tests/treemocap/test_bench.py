@@ -235,3 +235,9 @@ def test_quick_bench_writes_the_report(tiny_mocap, tmp_path):
     assert data["overall_lag_s"] == FILE_LAG_S and data["live"]["lag_s"] == 0.0
     assert data["live"]["frames"] == data["overall"]["frames"]
     assert "`track --lag 0`" in text
+    # the camera fit on a scene seen from 2 m, 20 degrees down: the pitch given the height; at
+    # one distance the height is taken, not told
+    (cal,) = data["calibration"]
+    assert cal["scene"] == "quick_camera_high" and cal["given"]["pitch_deg"] == pytest.approx(20.0, abs=1.0)
+    assert not cal["free"]["told"] and cal["free"]["height_m"] == pytest.approx(1.0)
+    assert "## Camera fit" in (out / "report.md").read_text()

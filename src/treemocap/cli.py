@@ -328,8 +328,6 @@ def track(
         lag = 0.0 if smooth is not None else default_lag(input)
     elif lag > 0 and smooth is not None:
         raise ValueError("give --lag or --smooth, not both: --smooth sets the live output's filter (--lag 0)")
-    if background_frames is not None and background_frames < 1:
-        raise ValueError("--background-frames must be at least 1")
     job = TrackJob(input=input, out=out, background=background, background_frames=background_frames,
                    **_camera_fields(camera, camera_height, hfov, save_camera),
                    subject=subject, body=body, bvh=bvh, overlay=overlay, show=show,
@@ -381,8 +379,6 @@ def calibrate(
 
     from .pipeline import TrackJob, run_track
 
-    if background_frames is not None and background_frames < 1:
-        raise ValueError("--background-frames must be at least 1")
     job = TrackJob(input=input, out=Path(os.devnull), background=background, background_frames=background_frames,
                    silhouettes=silhouettes, fps=fps, subject=subject, body=body, calibrate_only=True,
                    **_camera_fields("auto", camera_height, hfov, out))

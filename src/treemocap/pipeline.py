@@ -188,6 +188,8 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     ValueError
         For bad input, naming the file, field or frame.
     """
+    if job.background_frames is not None and job.background_frames < 1:
+        raise ValueError("--background-frames must be at least 1")
     if job.background is None and not job.background_frames and not job.silhouettes:
         raise ValueError("give --background BG or --background-frames N (or --silhouettes)")
     src = open_source(job.input, fps=job.fps, masks=job.silhouettes)

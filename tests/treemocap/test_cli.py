@@ -516,6 +516,9 @@ def test_camera_auto_bad_inputs_exit_2(scene, tmp_path, tiny_mocap):
     assert "--camera-height" in _fail(["track", *base, "--camera-height", "1.2"])
     assert "--camera-height" in _fail(["track", *base, "--camera", "auto", "--camera-height", "12"])
     assert "--hfov" in _fail(["track", *base, "--hfov", "5"])
+    for command in ("track", "calibrate"):
+        assert "--background-frames" in _fail([command, str(scene.video), "--background-frames", "0",
+                                               "--out", str(tmp_path / "x.json")])
     cut = tmp_path / "cut"
     cut.mkdir()
     for i in range(6):  # a subject whose legs run off the picture's bottom edge

@@ -225,7 +225,6 @@ QUICK_SCENES: tuple[BenchScene, ...] = (
 )
 
 
-
 @dataclass(frozen=True)
 class CalibrationScene(BenchScene):
     """A scene seen by another camera than the suite's, for ``--camera auto``'s fit

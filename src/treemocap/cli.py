@@ -47,8 +47,8 @@ def _camera_fields(camera: str | None, camera_height: float | None, hfov: float,
 
 _CAMERA_HELP = ("camera.json, or auto: fit the camera's pitch (and height) to the first seconds of the subject "
                 "upright (default: a 60-degree webcam 1 m high, level, 3 m away).")
-_CAMERA_HEIGHT_HELP = ("With --camera auto: the camera's height above the floor, metres (else told by a walk "
-                       "nearer and further at the start, or 1 m).")
+_CAMERA_HEIGHT_HELP = ("For the camera fit (--camera auto, calibrate): the camera's height above the floor, metres "
+                       "(else told by a walk nearer and further at the start, or 1 m).")
 _HFOV_HELP = "Horizontal field of view, degrees, of a camera without camera.json."
 
 

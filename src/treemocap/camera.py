@@ -354,11 +354,10 @@ def fit_camera(feet: np.ndarray, tops: np.ndarray, lens: Camera, *, subject_top_
     pitches = np.radians(np.arange(-40.0, 50.5, 1.0))
     heights = [camera_height_m] if fixed else np.arange(0.3, 3.05, 0.1)
     grid = [([p] if fixed else [hh, p]) for hh in heights for p in pitches]
-    none = np.zeros(len(feet), bool)
-    x0 = np.array(min(grid, key=lambda x: float(np.sum(residuals(np.array(x), ~none, True) ** 2))))
+    keep = np.ones(len(feet), bool)
+    x0 = np.array(min(grid, key=lambda x: float(np.sum(residuals(np.array(x), keep, True) ** 2))))
     lo = [-math.radians(60.0)] if fixed else [0.1, -math.radians(60.0)]
     hi = [math.radians(60.0)] if fixed else [4.0, math.radians(60.0)]
-    keep = np.ones(len(feet), bool)
     sol = least_squares(residuals, x0, bounds=(lo, hi), args=(keep, True))
     keep = np.abs(misfit(sol.x)) < OUTLIER_SD
     if not keep.any():

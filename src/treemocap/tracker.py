@@ -1633,22 +1633,32 @@ class HeightGauge:
     def __call__(self, mask: np.ndarray) -> float | None:
         """Height in metres of the (240, 320) bool silhouette ``mask``, or None where the
         silhouette is too small or touches the image's top or bottom edge."""
-        rows = np.flatnonzero(mask.sum(axis=1) >= 2)
-        if rows.size < 10 or rows[-1] >= mask.shape[0] - 2 or rows[0] <= 1:
+        ends = _extents(mask)
+        if ends is None:
             return None
-        vt = rows[0]
-        ut = np.flatnonzero(mask[vt]).mean()
-        g = self.cam.ground_point(foot_pixels(mask[None])[0]) - self._toe
+        foot, top = ends
+        g = self.cam.ground_point(foot) - self._toe
         if not np.all(np.isfinite(g)):
             return None
         c = self.cam.center
         n = _horizontal(c - g)
-        d = self.cam.pixel_ray(np.array([ut, vt - 0.5]))
+        d = self.cam.pixel_ray(top)
         denom = d @ n
         if abs(denom) < 1e-9:
             return None
         h = float((c + ((g - c) @ n) / denom * d)[1])
         return h if 0.3 < h < 3.0 else None
+
+
+def _extents(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Lowest pixel (:func:`foot_pixels`) and top pixel (the top row's middle, at its upper
+    edge), (u, v) each, of a silhouette with 10 or more rows of 2 pixels that touches neither
+    the picture's top nor its bottom edge; else None."""
+    rows = np.flatnonzero(mask.sum(axis=1) >= 2)
+    if rows.size < 10 or rows[-1] >= mask.shape[0] - 2 or rows[0] <= 1:
+        return None
+    top = np.array([np.flatnonzero(mask[rows[0]]).mean(), rows[0] - 0.5])
+    return foot_pixels(mask[None])[0], top
 
 
 def at_picture_side(mask: np.ndarray) -> bool:
@@ -2004,15 +2014,13 @@ def upright_extents(masks: list[np.ndarray], subject_height_m: float) -> tuple[n
     """
     feet, tops = [], []
     for mask in masks:
+        ends = _extents(mask)
+        if ends is None or at_picture_side(mask):
+            continue
         rows = np.flatnonzero(mask.sum(axis=1) >= 2)
-        if rows.size < 10 or rows[0] <= 1 or rows[-1] >= mask.shape[0] - 2 or at_picture_side(mask):
-            continue
-        if not head_on_top(mask, subject_height_m / (rows[-1] - rows[0] + 1)):
-            continue
-        foot = foot_pixels(mask[None])[0]
-        if np.all(np.isfinite(foot)):
-            feet.append(foot)
-            tops.append((np.flatnonzero(mask[rows[0]]).mean(), rows[0] - 0.5))
+        if head_on_top(mask, subject_height_m / (rows[-1] - rows[0] + 1)) and np.all(np.isfinite(ends[0])):
+            feet.append(ends[0])
+            tops.append(ends[1])
     return np.array(feet, np.float64).reshape(-1, 2), np.array(tops, np.float64).reshape(-1, 2)
 
 

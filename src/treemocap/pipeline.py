@@ -16,7 +16,10 @@ from .background import ROBUST_OUTLIER_SD, BackgroundConfig, BackgroundModel
 from .body import BodyModel, get_body, select_body
 from .camera import DEFAULT_HEIGHT_M, DEFAULT_HFOV_DEG, Camera, CameraFit, default_camera
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
-from .tracker import FrameResult, LagSmoother, Tracker, TrackerConfig, calibrate_camera, estimate_height
+from .motions import scripted
+from .render import render_silhouettes
+from .tracker import (FrameResult, LagSmoother, Tracker, TrackerConfig, arm_libraries_of, calibrate_camera,
+                      estimate_height)
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree
 from .video import VideoWriter, is_camera, iter_frames, open_source, person_mask, read_background, to_bgr
 
@@ -33,6 +36,11 @@ FILE_LAG_S = 0.3
 #: person with this time constant, seconds (0: frozen), learning every LEARN_EVERY frames.
 ADAPT_S = 10.0
 LEARN_EVERY = 10
+#: :func:`warm_up`'s synthetic clip: the scripted motion, its frame rate, and the outline's
+#: width outside the body's (canonical 320x240 px; over the girth margin, so the thinning runs).
+WARM_UP_MOTION = "raise_lower_arms"
+WARM_UP_FPS = 30.0
+WARM_UP_GIRTH_PX = 2
 #: The last silhouette a pose fitted guides the next frames' segmentation (the component near
 #: it is the person, :meth:`BackgroundModel.segment`) for this many frames.
 HINT_FRAMES = 15
@@ -61,6 +69,7 @@ class TrackJob:
     fps: float | None = None
     mocap: Path | None = None
     max_frames: int | None = None
+    warm_up: bool | None = None  # track a synthetic clip first (:func:`warm_up`); None: for live input
     lag_s: float = 0.0
     adapt_s: float = ADAPT_S
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -274,7 +283,14 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     tree, tree_path = get_tree(body, camera, mocap_dir=job.mocap, config=job.tree, progress=progress)
     lag = int(round(job.lag_s * fps))
     # a delayed output is smoothed with the frames after it instead of the causal filter
-    tracker = Tracker(tree, camera, dataclasses.replace(job.tracker, smooth_hz=0.0) if lag else job.tracker)
+    tracker_config = dataclasses.replace(job.tracker, smooth_hz=0.0) if lag else job.tracker
+    libraries = arm_libraries_of(tree)
+    if job.warm_up or (job.warm_up is None and (is_camera(job.input) or job.show)):
+        # a live stream must not freeze while its first frames compile kernels
+        took = warm_up(tree, camera, tracker_config, lag=lag, background=None if bg is None else bg.config,
+                       arm_libraries=libraries, progress=progress)
+        log.info("warmed up in %.1f s", took)
+    tracker = Tracker(tree, camera, tracker_config, arm_libraries=libraries)
     delay = LagSmoother(lag, tracker.report)
 
     out = JsonlWriter(job.out)
@@ -397,6 +413,82 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     return TrackSummary(n_frames, n_tracked, body.id, timing_table(ms), tree_path,
                         size_factor=tracker.size_factor, girth_px=tracker.girth_px, camera_note=camera_note,
                         camera_fit=fit)
+
+
+def warm_up(tree, camera: Camera, config: TrackerConfig, *, lag: int = 0,
+            background: BackgroundConfig | None = None, arm_libraries: list | None = None,
+            progress: Callable[[str, int, int], None] | None = None) -> float:
+    """Track a short synthetic clip, so that a live stream's first frames do not wait for the compiler.
+
+    Numba compiles a kernel when it is first called: after an install the first frames of a
+    live camera froze for 17 s, and again for seconds at the first raised hand and the first
+    thinned silhouette. Once compiled, the kernels load from their cache in a second or so;
+    this takes every kernel's path once before the stream starts: the tree's body model
+    raising and lowering its arms (:data:`WARM_UP_MOTION`) at the world origin, seen by
+    ``camera``, its outline :data:`WARM_UP_GIRTH_PX` wider than the body (so the girth
+    thinning runs) and a shadow under the feet; segmented against a textured background
+    (``background``; a few frames shifted, so the shake is undone, and learnt from) or passed
+    as masks (``background`` None, for ``--silhouettes``); smoothed as the stream will be
+    (``lag`` frames late, else causally).
+
+    Parameters
+    ----------
+    tree : treemocap.tree.PoseTree
+    camera : Camera
+        The stream's camera (any resolution).
+    config : TrackerConfig
+        The stream's tracker configuration.
+    lag : int
+        The stream's delay, frames (:class:`treemocap.tracker.LagSmoother`; 0: causal).
+    background : BackgroundConfig, optional
+    arm_libraries : list, optional
+        :func:`treemocap.tracker.arm_libraries_of` of ``tree``, if already built.
+    progress : callable, optional
+        ``progress("warm-up", done, total)``.
+
+    Returns
+    -------
+    float
+        Seconds taken.
+    """
+    t0 = time.perf_counter()
+    body = get_body(tree.body_id)
+    cam = camera.scaled(*TRACK_RESOLUTION)
+    poses = scripted(WARM_UP_MOTION, body.skeleton, fps=WARM_UP_FPS)
+    grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * WARM_UP_GIRTH_PX + 1,) * 2)
+    masks = [cv2.dilate(m.astype(np.uint8), grow).astype(bool) for m in render_silhouettes(body, poses, cam)]
+    rng = np.random.default_rng(0)
+    w, h = TRACK_RESOLUTION
+    room = cv2.GaussianBlur(rng.integers(60, 200, (h, w, 3)).astype(np.float32), (0, 0), 3.0)
+    room += np.linspace(-30.0, 30.0, w, dtype=np.float32)[None, :, None]
+    model = None
+    if background is not None:
+        empty = [np.clip(room + rng.normal(0, 2, room.shape), 0, 255).astype(np.uint8) for _ in range(8)]
+        model = BackgroundModel.from_frames(np.stack(empty), config=background)
+    tracker = Tracker(tree, camera, config, arm_libraries=arm_libraries)
+    delay = LagSmoother(lag, tracker.report)
+    hint = None
+    for i, mask in enumerate(masks):
+        below = np.roll(mask, 3, axis=0) & ~mask  # the feet's shadow on the floor
+        below[:int(np.argmax(mask.any(axis=1))) + int(0.8 * mask.any(axis=1).sum())] = False
+        if model is None:
+            mask_i, unsure = mask, below
+        else:
+            scene = room if i % 20 != 19 else np.roll(room, 2, axis=1)  # a shaken frame
+            frame = np.where(mask[..., None], np.float32([150, 80, 40]), scene)
+            frame[below] *= 0.75
+            frame = np.clip(frame + rng.normal(0, 2, frame.shape), 0, 255).astype(np.uint8)
+            mask_i, unsure = model.segment(frame, hint)
+            if i % 10 == 0:
+                model.learn(0.1)
+        res = tracker.process_mask(mask_i, i, i / WARM_UP_FPS, unsure)
+        hint = mask_i if res.joints_3d is not None else None
+        delay.push(res)
+        if progress:
+            progress("warm-up", i + 1, len(masks))
+    tracker.process_mask(np.zeros((h, w), bool), len(masks), len(masks) / WARM_UP_FPS)  # nobody there
+    delay.flush()
+    return time.perf_counter() - t0
 
 
 def _calibrated(job: TrackJob, lens: Camera, body: BodyModel, pending: list, frames_iter, masks_of,

@@ -1015,7 +1015,8 @@ def distances_each(
         raise ValueError(f"offsets must be a ({idx.size}, K, 2) integer array of (dx, dy), "
                          f"got {shifts.dtype} {shifts.shape}")
     _check_offset_bound(shifts, lw)
-    shifts = np.ascontiguousarray(shifts, dtype=np.int64)
+    # writeable too: a read-only array would compile the kernel anew (seconds, mid-stream)
+    shifts = np.require(shifts, np.int64, ("C", "W"))
     out = np.empty(shifts.shape[:2], np.float32)
     _distances(
         lw.prefix, lw.constant, 1.0 / lw.window_area, lw.max_offset,

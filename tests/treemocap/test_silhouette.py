@@ -267,6 +267,20 @@ def test_distances_each_equals_distances_per_silhouette():
         sil.distances_each(lw, None, runs, idx, offs * 2)
 
 
+def test_one_silhouettes_offsets_take_the_kernel_of_many():
+    """A single silhouette's offsets (read-only when broadcast) compile no kernel of their own:
+    a compile is seconds, mid-stream."""
+    obs, *models = random_masks(8, 4, sil.LEVEL_SHAPES[0])
+    runs = sil.masks_to_runs(np.stack(models))
+    lw = sil.level_weights(obs, max_offset=2)
+    grid = np.array([(0, 0), (1, 0), (0, -1)], np.int64)
+    many = sil.distances(lw, None, runs, indices=[0, 2], offsets=grid)
+    compiled = len(sil._distances.signatures)
+    one = sil.distances(lw, None, runs, indices=[2], offsets=grid)
+    assert len(sil._distances.signatures) == compiled
+    np.testing.assert_array_equal(one[0], many[1])
+
+
 def test_unsure_background_pixels_weigh_less():
     """A model limb over unsure background costs unsure_weight of what it costs over sure background."""
     obs = np.zeros((60, 80), bool)

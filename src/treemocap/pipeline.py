@@ -391,6 +391,9 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             if display:
                 display.close()
             src.release()
+    dropped = getattr(src, "dropped", 0)
+    if dropped:
+        log.info("%s: %d frames came while the tracker was busy and were skipped", job.input, dropped)
     check = ("do the masks mark the person non-zero and the rest 0?" if job.silhouettes else
              "is the background that of this video, and did the camera or the light stay still?")
     if n_unfit:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,14 +94,15 @@ class VideoSource:
         if not ok or frame is None:
             raise ValueError(f"{self.name}: no frame could be read (unreadable video)")
         self._first = frame
-        self._stamp()
+        self._stamp(time.monotonic())
+        # a live camera is read on a thread of its own, which keeps the newest frame only
+        self._grabber = _Grabber(self.cap) if self._live else None
 
-    def _stamp(self) -> None:
-        """Time the frame just read."""
+    def _stamp(self, now: float | None = None) -> None:
+        """Time the frame just read (a live one by ``now``, the clock's when it came)."""
         n = len(self.times)
         nominal = n / self.fps
         if self._live:
-            now = time.monotonic()
             if n == 0:
                 self._t0 = now
             t = now - self._t0
@@ -115,14 +117,75 @@ class VideoSource:
         if self._first is not None:
             f, self._first = self._first, None
             return True, f
+        if self._grabber is not None:
+            got = self._grabber.take()
+            if got is None:
+                return False, None
+            frame, now = got
+            self._stamp(now)
+            return True, frame
         ok, frame = self.cap.read()
         if not ok or frame is None:
             return False, None
         self._stamp()
         return True, frame
 
+    @property
+    def dropped(self) -> int:
+        """Frames of a live camera that came while the reader was busy and were never read."""
+        return 0 if self._grabber is None else self._grabber.dropped
+
     def release(self) -> None:
+        if self._grabber is not None:
+            self._grabber.stop()
         self.cap.release()
+
+
+class _Grabber:
+    """Reads a live camera continuously on a thread of its own, keeping the newest frame only.
+
+    Read on demand, a camera's driver queues the frames that come while the tracker is busy
+    (a few, then it drops the new ones) and hands out the oldest: every frame the tracker
+    sees is then late by the whole queue. Here :meth:`take` waits for a frame newer than
+    the last one taken and returns it with the clock's time when it came; those between are
+    dropped. OpenCV lets go of the interpreter while it waits for the camera.
+    """
+
+    def __init__(self, cap) -> None:
+        self._cap = cap
+        self._cond = threading.Condition()
+        self._latest: tuple[np.ndarray, float] | None = None
+        self._ended = self._stopping = False
+        self.dropped = 0
+        self._thread = threading.Thread(target=self._run, name="camera reader", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stopping:
+            ok, frame = self._cap.read()
+            now = time.monotonic()
+            with self._cond:
+                if not ok or frame is None:
+                    self._ended = True
+                else:
+                    self.dropped += self._latest is not None
+                    self._latest = (frame, now)
+                self._cond.notify_all()
+            if self._ended:
+                return
+
+    def take(self) -> tuple[np.ndarray, float] | None:
+        """The newest frame not yet taken and its clock time (s), waiting for one; None at the end."""
+        with self._cond:
+            while self._latest is None and not self._ended:
+                self._cond.wait()
+            got, self._latest = self._latest, None
+            return got
+
+    def stop(self) -> None:
+        """Stop reading (within one frame's wait)."""
+        self._stopping = True
+        self._thread.join(timeout=2.0)
 
 
 class ArraySource:

@@ -1,5 +1,7 @@
 """Frame sources and background frames."""
 
+import time
+
 import cv2
 import numpy as np
 import pytest
@@ -7,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from treemocap import video
-from treemocap.video import ArraySource, VideoSource, person_mask, read_background
+from treemocap.video import ArraySource, VideoSource, iter_frames, person_mask, read_background
 
 
 @pytest.fixture()
@@ -116,14 +118,57 @@ def test_a_files_own_timestamps_time_its_frames(monkeypatch):
     assert src.times == pytest.approx([0.0, 1 / 30, 0.08, 0.1, 4 / 30, 5 / 30, 0.21])
 
 
-def test_a_live_cameras_frames_are_timed_by_the_clock(monkeypatch):
-    clock = iter([50.0, 50.05, 50.2, 50.21])
-    monkeypatch.setattr(video.cv2, "VideoCapture", lambda spec: _FakeCapture([0.0] * 4))
-    monkeypatch.setattr(video.time, "monotonic", lambda: next(clock))
+class _LiveCapture:
+    """A camera of ``n`` frames at ``fps``, each frame filled with its number."""
+
+    def __init__(self, n: int, fps: float = 100.0):
+        self.n, self.period, self.k, self.came = n, 1.0 / fps, -1, []
+
+    def isOpened(self):
+        return True
+
+    def get(self, prop):
+        return 30.0
+
+    def read(self):
+        if self.k + 1 >= self.n:
+            return False, None
+        if self.k >= 0:
+            time.sleep(self.period)
+        self.k += 1
+        self.came.append(time.monotonic())
+        return True, np.full((4, 4, 3), self.k % 256, np.uint8)
+
+    def release(self):
+        pass
+
+
+def test_a_slow_reader_of_a_live_camera_gets_its_newest_frames(monkeypatch):
+    cam = _LiveCapture(60)
+    monkeypatch.setattr(video.cv2, "VideoCapture", lambda spec: cam)
     src = VideoSource(0, name="camera:0")
-    for _ in range(3):
-        assert src.read()[0]
-    assert src.times == pytest.approx([0.0, 0.05, 0.2])
+    got = []
+    while True:
+        ok, frame = src.read()
+        if not ok:
+            break
+        got.append(int(frame[0, 0, 0]))
+        time.sleep(0.05)  # a tracker 5 frames slower than the camera
+    src.release()
+    assert got[0] == 0 and got == sorted(set(got))  # in order, none twice
+    assert 6 <= len(got) <= 30 and got[-1] == 59  # the frames in between were dropped, not queued
+    assert src.dropped == 60 - len(got)
+    # each frame is timed when it came, not when it was read
+    came = np.array(cam.came)[got]
+    np.testing.assert_allclose(src.times, came - came[0], atol=0.02)
+
+
+def test_a_live_camera_that_ends_ends_the_stream(monkeypatch):
+    monkeypatch.setattr(video.cv2, "VideoCapture", lambda spec: _LiveCapture(3))
+    src = VideoSource(0, name="camera:0")
+    frames = list(iter_frames(src))
+    assert 1 <= len(frames) <= 3 and int(frames[0][0, 0, 0]) == 0
+    src.release()
 
 
 def test_array_source_times():

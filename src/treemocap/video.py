@@ -94,15 +94,16 @@ class VideoSource:
         if not ok or frame is None:
             raise ValueError(f"{self.name}: no frame could be read (unreadable video)")
         self._first = frame
-        self._stamp(time.monotonic())
+        self._stamp()
         # a live camera is read on a thread of its own, which keeps the newest frame only
         self._grabber = _Grabber(self.cap) if self._live else None
 
     def _stamp(self, now: float | None = None) -> None:
-        """Time the frame just read (a live one by ``now``, the clock's when it came)."""
+        """Time the frame just read (a live one by the clock's ``now``, when it came: default now)."""
         n = len(self.times)
         nominal = n / self.fps
         if self._live:
+            now = time.monotonic() if now is None else now
             if n == 0:
                 self._t0 = now
             t = now - self._t0

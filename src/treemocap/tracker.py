@@ -168,6 +168,13 @@ LIMB_CHANNELS: tuple[np.ndarray, ...] = tuple(
 LIMB_GAIN = 0.03
 #: A donor's part must differ from the chosen pose's by this much in some angle, radians.
 LIMB_MIN_CHANGE = math.radians(5.0)
+#: :meth:`Tracker._unseen_legs`: a leg below the picture stands straight where the root is
+#: this share of a standing subject's hip height or more above the ground.
+UNSEEN_LEGS_MIN_HIP = 0.8
+#: ... and where it has not moved over the ground faster than this over the last window (a
+#: walker's guessed legs stride, as the body's do).
+UNSEEN_LEGS_MAX_SPEED_M_S = 0.3
+UNSEEN_LEGS_WINDOW_S = 0.5
 #: Level (0 = 80x60: coarse enough to see a limb's placement, not its outline's noise) at
 #: which limb swaps are rendered and compared.
 LIMB_LEVEL = 0
@@ -431,6 +438,7 @@ class Tracker:
         self._prev_depth: float | None = None
         self._last_time: float | None = None
         self._clock = 0.0  # the frames' time, each step clipped as ``_dt`` is: always advancing, s
+        self._walk: list[tuple[float, float, float]] = []  # clock time, root x, z of the last frames
         self._dt = 1 / 30
         self._occluded_bits = 0
         box = runs_bbox(tree.levels[2].runs)
@@ -450,7 +458,8 @@ class Tracker:
         self._heights: list[float] = []  # standing heights of frames with the head on top
         self._seen_heights: list[float] = []  # of every measurable frame
         self._body = get_body(tree.body_id)
-        rest, _ = forward_kinematics(self._body.skeleton, neutral_pose()[None])
+        rest, rest_rot = forward_kinematics(self._body.skeleton, neutral_pose()[None])
+        self._rest_rotations = rest_rot[0]  # (30, 3, 3) the standing pose's, facing +z
         head_m = rest[0, INDEX["HeadTop"], 1] - rest[0, INDEX["Neck"], 1]
         self._head_rows = int(math.ceil(head_m * self.cam.fy / self._z0))  # canonical rows of head and neck
         self._grids = [_grid(r) for r in config.offset_radius]  # offsets searched per level
@@ -461,6 +470,7 @@ class Tracker:
         h, w = tree.levels[LIMB_LEVEL].runs.shape
         self._limb_cam = tree.camera.scaled(w, h)
         self._hidden_cam = tree.camera.scaled(*tree.levels[1].runs.shape[::-1])
+        self._canonical_cam = tree.camera.scaled(*TRACK_RESOLUTION)
         moving = [_moves_with(self._body, joints[0]) for joints in LIMBS.values()]
         self._limb_meshes = [_submesh(self._body, m) for m in moving]
         # bit k: the triangles that stay when limb k moves (one render gives every limb's rest)
@@ -1007,10 +1017,14 @@ class Tracker:
             pose, joints = self._refine_limbs(fw, pose_i, off, np.unique(near))
         else:
             pose, joints = self.tree.poses[pose_i].astype(np.float64), self.tree.joints[pose_i].astype(np.float64)
+        if below is not None:
+            pose, joints = self._unseen_legs(pose, joints, off, int(np.argmax(below[:, 0])), scale)
         self._fill(res, pose_i, pose, joints, G if refined is None else refined[0], scale, off)
         if self._choose_facing(res):
             n = self._plane_normal(res.root)
             self._contact_offset = self._contact_offset - 2.0 * (self._contact_offset @ n) * n
+        self._walk = [w for w in self._walk if w[0] > self._clock - UNSEEN_LEGS_WINDOW_S] \
+            + [(self._clock, float(res.root[0]), float(res.root[2]))]
         res.node = node
         res.distance = d_best
         w = np.exp(self.filter.log_w)
@@ -1018,6 +1032,53 @@ class Tracker:
         mean = (w[:, None, None] * f).sum(0)
         res.spread_m = float(np.sqrt((w * ((f - mean) ** 2).sum(-1).mean(-1)).sum()))
         return res
+
+    def _unseen_legs(self, pose: np.ndarray, joints: np.ndarray, off: np.ndarray, cut: int, scale: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Canonical ``pose`` (78,) / ``joints`` (15, 3) with each leg below the picture standing straight.
+
+        Rows from ``cut`` on (canonical 320x240, at offset ``off``) are below the picture's
+        bottom edge, where every pose's legs cost nothing: a leg whose knee lies there was
+        the chosen pose's guess, bent or striding as its mocap frame was (a subject before a
+        close webcam, 1.3 m away: the knees 7-21 cm off). Where the root stands at
+        :data:`UNSEEN_LEGS_MIN_HIP` of a standing subject's hip height or more, such a leg
+        is reported as the standing pose's (:func:`treemocap.body.neutral_pose`), vertical
+        in the world at the body's heading; a lower root (sitting, crouching) or one on the
+        move (:meth:`_walking`) keeps the guess.
+        """
+        uv = self._canonical_cam.project(joints) + np.asarray(off, float)
+        unseen = [side for side in ("left", "right") if uv[CONTRACT_NAMES.index(f"{side}_knee"), 1] > cut]
+        hip = scale * pose[1] + self._offset_m(off, scale)[1]
+        if not unseen or hip < UNSEEN_LEGS_MIN_HIP * scale * self._body.root_height_m or self._walking():
+            return pose, joints
+        from .mocap import heading
+
+        rest = neutral_pose()
+        _, rot = forward_kinematics(self._body.skeleton, pose)
+        yaw = float(heading(pose[None])[0])
+        turn = np.array([[math.cos(yaw), 0, math.sin(yaw)], [0, 1, 0], [-math.sin(yaw), 0, math.cos(yaw)]])
+        out = pose.copy()
+        for side in unseen:
+            ch = LIMB_CHANNELS[list(LIMBS).index(f"{side} leg")]
+            out[ch] = rest[ch]
+            # the thigh's world orientation the standing pose's, turned to the body's heading
+            up = "LeftUpLeg" if side == "left" else "RightUpLeg"
+            i = INDEX[up]
+            out[angle_slice(up)] = matrix_to_euler_zyx(rot[PARENTS[i]].T @ turn @ self._rest_rotations[i])
+        return out, contract_joints(forward_kinematics(self._body.skeleton, out[None])[0])[0]
+
+    def _walking(self) -> bool:
+        """Whether the root moved faster than :data:`UNSEEN_LEGS_MAX_SPEED_M_S` over the last
+        :data:`UNSEEN_LEGS_WINDOW_S` (walking: the guessed legs stride, as the body's do)."""
+        if len(self._walk) < 2 or self._walk[-1][0] - self._walk[0][0] < 0.5 * UNSEEN_LEGS_WINDOW_S:
+            return False
+        (t0, x0, z0), (t1, x1, z1) = self._walk[0], self._walk[-1]
+        return math.hypot(x1 - x0, z1 - z0) > UNSEEN_LEGS_MAX_SPEED_M_S * (t1 - t0)
+
+    def _offset_m(self, off: np.ndarray, scale: float) -> np.ndarray:
+        """(3,) world metres the canonical image offset ``off`` (dx, dy) px moves the subject by, at its depth."""
+        s = np.array([off[0] / self.cam.fx, off[1] / self.cam.fy, 0.0]) * self._z0 * scale
+        return self.cam.R.T @ s
 
     def _measure_girth(self, observed: np.ndarray, node: int, off: np.ndarray, cut: int) -> None:
         """Take one frame's girth reading: how far the silhouette's outline lies outside the pose's.
@@ -1266,9 +1327,7 @@ class Tracker:
 
         tree = self.tree
         anchor = self._anchor
-        # offset in canonical pixels -> metres in the image plane at the subject's depth
-        s = np.array([off[0] / self.cam.fx, off[1] / self.cam.fy, 0.0]) * self._z0 * scale
-        dw = self.cam.R.T @ s
+        dw = self._offset_m(off, scale)
         root_ground = G + np.array([dw[0], 0.0, dw[2]])
         lift = np.array([0.0, dw[1], 0.0])
         rot, dyaw = self._view_rotation(root_ground)

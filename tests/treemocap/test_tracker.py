@@ -969,3 +969,49 @@ def test_calibrate_camera_needs_the_subject_whole():
         m[100:, 150:170] = True  # runs off the bottom edge
     with pytest.raises(ValueError, match="whole and upright"):
         calibrate_camera(cut, default_camera(), get_body("M04"))
+
+
+def test_legs_below_the_picture_stand_straight_when_the_subject_stands(small_tree):
+    """A leg whose knee is below the picture was the tree pose's guess: reported straight,
+    vertical at the body's heading, the rest of the pose kept; a low root keeps the guess."""
+    from treemocap.body import neutral_pose
+    from treemocap.mocap import set_heading
+    from treemocap.skeleton import POSE_DIM, angle_slice
+    from treemocap.tracker import LIMB_CHANNELS, LIMBS
+
+    body = get_body("M04")
+    tr = Tracker(small_tree, default_camera())
+    pose = neutral_pose(root_height_m=body.root_height_m, arm_down_deg=70.0)
+    pose[angle_slice("LeftUpLeg")] += (0.1, 0.0, -0.7)  # a stride, knee bent
+    pose[angle_slice("LeftLeg")] += (0.0, 0.0, 0.9)
+    pose[angle_slice("RightUpLeg")] += (0.0, 0.0, 0.4)
+    pose[3:6] = (0.0, 0.0, 0.15)  # leaning
+    pose = set_heading(pose[None], 0.5)[0]
+    pose[[0, 2]] = small_tree.anchor[[0, 2]]
+    joints = contract_joints(forward_kinematics(body.skeleton, pose)[0])
+    i = {n: k for k, n in enumerate(CONTRACT_NAMES)}
+    cam = default_camera().scaled(320, 240)
+    cut = int(cam.project(joints[i["pelvis"]][None])[0, 1]) + 5  # the picture ends below the hips
+
+    out, oj = tr._unseen_legs(pose, joints, np.zeros(2), cut, 1.0)
+    for side in ("left", "right"):
+        hip, ankle = oj[i[f"{side}_hip"]], oj[i[f"{side}_ankle"]]
+        assert np.linalg.norm((ankle - hip)[[0, 2]]) < 0.06
+        assert hip[1] - ankle[1] > 0.7
+    before = joints[i["left_ankle"]] - joints[i["left_hip"]]
+    assert np.linalg.norm(before[[0, 2]]) > 0.1
+    legs = np.concatenate([LIMB_CHANNELS[list(LIMBS).index(f"{s} leg")] for s in ("left", "right")])
+    rest = np.setdiff1d(np.arange(POSE_DIM), legs)
+    np.testing.assert_array_equal(out[rest], pose[rest])
+    np.testing.assert_allclose(oj[:i["left_hip"]], joints[:i["left_hip"]])  # pelvis, spine, arms
+
+    # the picture shows the knees, or the root is low (sitting, crouching): the legs stay
+    for p, c in ((pose, 10_000), (np.concatenate([pose[:1], [0.6 * pose[1]], pose[2:]]), cut)):
+        j = contract_joints(forward_kinematics(body.skeleton, p)[0])
+        same, _ = tr._unseen_legs(p, j, np.zeros(2), c, 1.0)
+        np.testing.assert_array_equal(same, p)
+    # so do a walker's (0.4 m in the last 0.5 s)
+    tr._walk = [(0.0, 0.0, 0.0), (0.5, 0.4, 0.0)]
+    np.testing.assert_array_equal(tr._unseen_legs(pose, joints, np.zeros(2), cut, 1.0)[0], pose)
+    tr._walk = [(0.0, 0.0, 0.0), (0.5, 0.05, 0.0)]
+    assert not np.array_equal(tr._unseen_legs(pose, joints, np.zeros(2), cut, 1.0)[0], pose)

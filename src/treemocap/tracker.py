@@ -214,6 +214,10 @@ _SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right
 SIZE_FACTORS = np.array([0.86, 0.93, 1.0, 1.07, 1.15])
 SIZE_NODES = 16
 SIZE_OFFSET_RADIUS = 2
+#: A fresh track's reading from the top at an assumed height is taken only within this factor
+#: of the size's over every depth (a subject bent over a ball 1.3 m before a webcam, the top
+#: taken for a raised hand, read 6.8 m away).
+FRESH_TOP_AGREEMENT = 1.5
 #: Depth from size on a fresh track: camera depths tried, metres (a person stands 1 to 8 m
 #: from a webcam), against the top-level poses turned at most FRESH_YAW from the camera.
 FRESH_DEPTHS_M = np.geomspace(MIN_DEPTH_M, 8.0, 12)
@@ -513,6 +517,13 @@ class Tracker:
             # to range on (out of it too, a raised hand, or level with the camera): the
             # silhouette's size tells
             from_top = self._size_depth(mask, u_med, self._depth)
+        elif from_feet is None and self._depth is None and not at_picture_side(mask):
+            # a fresh track ranging on the top at a height assumed (the subject upright, or a
+            # hand raised): the size, searched over every depth, must not say otherwise (a
+            # body cut by the picture's side has no size to tell)
+            size = self._size_depth(mask, u_med)
+            if size is not None and abs(math.log(from_top / size)) > math.log(FRESH_TOP_AGREEMENT):
+                from_top, sized = size, True
         depth = fuse_depths(from_feet, from_top)
         self._reading = depth if depth is not None and MIN_DEPTH_M < depth < 50 else None
         self._ground_u = u_med

@@ -89,8 +89,9 @@ SCALE_FRAMES = 15
 #: unless no other frame came in this many.
 SCALE_WAIT_FRAMES = 90
 HEAD_DEPTH_M = 0.12
-#: Nearest camera depth of the subject's ground point, metres (the body stays in front of the camera).
-MIN_DEPTH_M = 1.0
+#: Nearest camera depth of the subject's ground point, metres (the body stays in front of the
+#: camera; a laptop's webcam sees its user from 0.6-1 m).
+MIN_DEPTH_M = 0.6
 #: A silhouette no pose fits closer than this (bottom-level distance) shows no person: a
 #: background that is not the video's, a moved camera or a light switched on make most of
 #: the picture foreground (0.93 for a wrong background). The bench's worst tracked frame, a
@@ -218,9 +219,10 @@ SIZE_OFFSET_RADIUS = 2
 #: of the size's over every depth (a subject bent over a ball 1.3 m before a webcam, the top
 #: taken for a raised hand, read 6.8 m away).
 FRESH_TOP_AGREEMENT = 1.5
-#: Depth from size on a fresh track: camera depths tried, metres (a person stands 1 to 8 m
-#: from a webcam), against the top-level poses turned at most FRESH_YAW from the camera.
-FRESH_DEPTHS_M = np.geomspace(MIN_DEPTH_M, 8.0, 12)
+#: Depth from size on a fresh track: camera depths tried, metres (a person stands 0.7 to 8 m
+#: from a webcam: steps of 21%), against the top-level poses turned at most FRESH_YAW from
+#: the camera.
+FRESH_DEPTHS_M = 8.0 ** (np.arange(-2, 12) / 11)
 FRESH_YAW = math.radians(45.0)
 #: Front/back choice: a body and its twin closer than FACING_SPLIT (seen nearly side on)
 #: are not told apart; otherwise the twin must face the predicted front by FACING_MARGIN

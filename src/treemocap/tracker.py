@@ -219,10 +219,10 @@ SIZE_OFFSET_RADIUS = 2
 #: of the size's over every depth (a subject bent over a ball 1.3 m before a webcam, the top
 #: taken for a raised hand, read 6.8 m away).
 FRESH_TOP_AGREEMENT = 1.5
-#: Depth from size on a fresh track: camera depths tried, metres (a person stands 0.7 to 8 m
-#: from a webcam: steps of 21%), against the top-level poses turned at most FRESH_YAW from
-#: the camera.
-FRESH_DEPTHS_M = 8.0 ** (np.arange(-2, 12) / 11)
+#: Depth from size on a fresh track: camera depths tried, metres (a person stands 1 to 8 m
+#: from a webcam; nearer, the reading ends at 1 m and later ones go on from there), against
+#: the top-level poses turned at most FRESH_YAW from the camera.
+FRESH_DEPTHS_M = np.geomspace(1.0, 8.0, 12)
 FRESH_YAW = math.radians(45.0)
 #: Front/back choice: a body and its twin closer than FACING_SPLIT (seen nearly side on)
 #: are not told apart; otherwise the twin must face the predicted front by FACING_MARGIN

@@ -89,13 +89,8 @@ SCALE_FRAMES = 15
 #: unless no other frame came in this many.
 SCALE_WAIT_FRAMES = 90
 HEAD_DEPTH_M = 0.12
-#: A silhouette over this share of the picture gives no depth reading: the background model
-#: failing (a light switched, the camera moved, masks inverted) or nearer than a person can be
-#: tracked (one 0.6 m before a webcam fills less than half of it).
-MAX_PERSON_AREA = 0.6
-#: Nearest camera depth of the subject's ground point, metres (the body stays in front of the
-#: camera; a laptop's webcam sees its user from 0.6-1 m).
-MIN_DEPTH_M = 0.6
+#: Nearest camera depth of the subject's ground point, metres (the body stays in front of the camera).
+MIN_DEPTH_M = 1.0
 #: A silhouette no pose fits closer than this (bottom-level distance) shows no person: a
 #: background that is not the video's, a moved camera or a light switched on make most of
 #: the picture foreground (0.93 for a wrong background). The bench's worst tracked frame, a
@@ -224,9 +219,8 @@ SIZE_OFFSET_RADIUS = 2
 #: taken for a raised hand, read 6.8 m away).
 FRESH_TOP_AGREEMENT = 1.5
 #: Depth from size on a fresh track: camera depths tried, metres (a person stands 1 to 8 m
-#: from a webcam; nearer, the reading ends at 1 m and later ones go on from there), against
-#: the top-level poses turned at most FRESH_YAW from the camera.
-FRESH_DEPTHS_M = np.geomspace(1.0, 8.0, 12)
+#: from a webcam), against the top-level poses turned at most FRESH_YAW from the camera.
+FRESH_DEPTHS_M = np.geomspace(MIN_DEPTH_M, 8.0, 12)
 FRESH_YAW = math.radians(45.0)
 #: Front/back choice: a body and its twin closer than FACING_SPLIT (seen nearly side on)
 #: are not told apart; otherwise the twin must face the predicted front by FACING_MARGIN
@@ -531,10 +525,7 @@ class Tracker:
             if size is not None and abs(math.log(from_top / size)) > math.log(FRESH_TOP_AGREEMENT):
                 from_top, sized = size, True
         depth = fuse_depths(from_feet, from_top)
-        # a silhouette filling most of the picture tells no depth: nearer than a person can be,
-        # or no person (the background model failing)
-        near = mask.mean() > MAX_PERSON_AREA
-        self._reading = depth if depth is not None and MIN_DEPTH_M <= depth < 50 and not near else None
+        self._reading = depth if depth is not None and MIN_DEPTH_M < depth < 50 else None
         self._ground_u = u_med
         depth = self._held_depth(self._reading, sized)
         if depth is None:
@@ -788,7 +779,7 @@ class Tracker:
         g = c + d * (dist / dh)
         g[1] = 0.0
         depth = float(self.cam.world_to_camera(g)[2])
-        return depth if MIN_DEPTH_M <= depth < 50 else None
+        return depth if MIN_DEPTH_M < depth < 50 else None
 
     def _node_top_height(self, node: int, off: np.ndarray) -> float:
         """Height above the ground, metres, of the top of level-2 ``node`` seen at offset ``off``.

@@ -214,9 +214,9 @@ _SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right
 SIZE_FACTORS = np.array([0.86, 0.93, 1.0, 1.07, 1.15])
 SIZE_NODES = 16
 SIZE_OFFSET_RADIUS = 2
-#: A fresh track's reading from the top at an assumed height is taken only within this factor
-#: of the size's over every depth (a subject bent over a ball 1.3 m before a webcam, the top
-#: taken for a raised hand, read 6.8 m away).
+#: A fresh track's reading from a top that is no head, taken for a raised hand, stands only
+#: within this factor of the size's over every depth (a subject bent over a ball 1.3 m
+#: before a webcam read 6.8 m away).
 FRESH_TOP_AGREEMENT = 1.5
 #: Depth from size on a fresh track: camera depths tried, metres (a person stands 1 to 8 m
 #: from a webcam), against the top-level poses turned at most FRESH_YAW from the camera.
@@ -488,6 +488,7 @@ class Tracker:
         # standing at each heading (0 = facing the camera): toes, side or heels
         self._standing_contact = contact_by_heading(self._body, tree.camera)
         self._heading: float | None = None  # body front relative to facing the camera, radians
+        self._hand_top = False  # set by :meth:`_feet_and_top`
 
     # -- alignment ------------------------------------------------------------------
     def ground_position(self, mask: np.ndarray) -> tuple[np.ndarray, float] | None:
@@ -517,10 +518,10 @@ class Tracker:
             # to range on (out of it too, a raised hand, or level with the camera): the
             # silhouette's size tells
             from_top = self._size_depth(mask, u_med, self._depth)
-        elif from_feet is None and self._depth is None and not at_picture_side(mask):
-            # a fresh track ranging on the top at a height assumed (the subject upright, or a
-            # hand raised): the size, searched over every depth, must not say otherwise (a
-            # body cut by the picture's side has no size to tell)
+        elif self._hand_top and from_top is not None and not at_picture_side(mask):
+            # a fresh track ranging on a top that is no head as on a hand raised at a height
+            # assumed: the size, searched over every depth, must not say otherwise (a body
+            # cut by the picture's side has no size to tell)
             size = self._size_depth(mask, u_med)
             if size is not None and abs(math.log(from_top / size)) > math.log(FRESH_TOP_AGREEMENT):
                 from_top, sized = size, True
@@ -554,6 +555,7 @@ class Tracker:
         height of the subject standing upright (``RAISED_HAND_REACH`` of it for a raised
         hand).
         """
+        self._hand_top = False  # whether a fresh track's top reading takes the top for a raised hand
         offset = self._contact_offset
         # how far the lowest point lies before or behind the root is what silhouettes tell
         # worst (a stride seen from the front); bound its say in the depth
@@ -577,6 +579,7 @@ class Tracker:
             head = head_on_top(mask, (self._z0 if self._depth is None else self._depth) / self.cam.fx)
             if self._depth is None:  # a fresh track: the subject standing upright, or a hand raised over the head
                 top = self._standing_height * (1.0 if head else RAISED_HAND_REACH)
+                self._hand_top = not head
             elif not head:
                 top = None
             if top is not None and abs(top - self.cam.center[1]) < TOP_RANGE_RISE_M:

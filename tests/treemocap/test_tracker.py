@@ -1018,23 +1018,27 @@ def test_legs_below_the_picture_stand_straight_when_the_subject_stands(small_tre
 
 
 def test_a_fresh_tracks_top_reading_must_agree_with_the_size(small_tree, monkeypatch):
-    """With the feet below the picture a fresh track ranges on the top at an assumed height
-    (the subject upright, or a hand raised); where the size, searched over every depth,
-    says otherwise by more than FRESH_TOP_AGREEMENT, the size's depth is taken (a subject
-    bent over a ball 1.3 m before a webcam read 6.8 m away)."""
+    """With the feet below the picture, a fresh track whose silhouette's top is no head ranges
+    on it as on a hand raised at an assumed height; where the size, searched over every
+    depth, says otherwise by more than FRESH_TOP_AGREEMENT, the size's depth is taken (a
+    subject bent over a ball 1.3 m before a webcam read 6.8 m away). A head's reading stands."""
     from treemocap.tracker import FRESH_TOP_AGREEMENT
 
     tr = Tracker(small_tree, default_camera())
     mask = np.zeros((240, 320), bool)
     mask[60:, 140:180] = True  # runs off the bottom edge: no feet
     size = 1.4
+    near = size * FRESH_TOP_AGREEMENT * 0.95
     monkeypatch.setattr(tr, "_size_depth", lambda m, u, depth=None: size)
-    for top, want in ((6.8, size), (size * FRESH_TOP_AGREEMENT * 0.95, size * FRESH_TOP_AGREEMENT * 0.95)):
-        monkeypatch.setattr(tr, "_feet_and_top", lambda m, row, foot, u, top=top: (None, top))
+
+    def readings(top, hand):
+        def feet_and_top(m, row, foot, u):
+            tr._hand_top = hand
+            return None, top
+        return feet_and_top
+
+    for top, hand, want in ((6.8, True, size), (near, True, near), (6.8, False, 6.8)):
+        monkeypatch.setattr(tr, "_feet_and_top", readings(top, hand))
         tr._depth = None
         tr.ground_position(mask)
         assert tr._reading == pytest.approx(want)
-    # a track under way keeps its top's reading
-    tr._depth = 3.0
-    tr.ground_position(mask)
-    assert tr._reading == pytest.approx(size * FRESH_TOP_AGREEMENT * 0.95)

@@ -472,8 +472,9 @@ def warm_up(tree, camera: Camera, config: TrackerConfig, *, lag: int = 0,
     delay = LagSmoother(lag, tracker.report)
     hint = None
     for i, mask in enumerate(masks):
+        rows = mask.any(axis=1)
         below = np.roll(mask, 3, axis=0) & ~mask  # the feet's shadow on the floor
-        below[:int(np.argmax(mask.any(axis=1))) + int(0.8 * mask.any(axis=1).sum())] = False
+        below[:int(np.argmax(rows)) + int(0.8 * rows.sum())] = False
         if model is None:
             mask_i, unsure = mask, below
         else:

@@ -341,6 +341,12 @@ def _grid(r: int) -> np.ndarray:
     return np.stack(np.meshgrid(g, g), -1).reshape(-1, 2).astype(np.int64)
 
 
+def _turn_about_y(angle: float) -> np.ndarray:
+    """(3, 3) rotation about world +y by ``angle`` radians (+z turns towards +x)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
 def _forward_yaw(joints: np.ndarray) -> np.ndarray:
     """(N, 15, 3) joints -> (N,) heading of the body's front, radians (0 = facing +z)."""
     i = {n: k for k, n in enumerate(CONTRACT_NAMES)}
@@ -1069,8 +1075,7 @@ class Tracker:
 
         rest = neutral_pose()
         _, rot = forward_kinematics(self._body.skeleton, pose)
-        yaw = float(heading(pose[None])[0])
-        turn = np.array([[math.cos(yaw), 0, math.sin(yaw)], [0, 1, 0], [-math.sin(yaw), 0, math.cos(yaw)]])
+        turn = _turn_about_y(float(heading(pose[None])[0]))
         out = pose.copy()
         for side in unseen:
             ch = LIMB_CHANNELS[list(LIMBS).index(f"{side} leg")]
@@ -1331,8 +1336,7 @@ class Tracker:
     def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
         """Rotation about +y (3, 3) and angle turning the canonical view into the view from ``ground``."""
         dyaw = self._yaw_to_camera(ground) - self.tree.facing_yaw
-        cy, sy = math.cos(dyaw), math.sin(dyaw)
-        return np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]), dyaw
+        return _turn_about_y(dyaw), dyaw
 
     def _fill(self, res: FrameResult, pose_i: int, pose: np.ndarray, joints: np.ndarray, G: np.ndarray,
               scale: float, off: np.ndarray) -> None:

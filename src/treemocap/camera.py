@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -201,6 +202,110 @@ def pitched_camera(width: int, height: int, *, hfov_deg: float = DEFAULT_HFOV_DE
     forward = np.array([0.0, -math.sin(pitch), -math.cos(pitch)])
     return look_at_camera(eye, eye + forward, width=width, height=height, hfov_deg=hfov_deg)
 
+
+
+#: :class:`LevelView`: a camera rolled less than this (radians) counts as level.
+LEVEL_ROLL_RAD = 1e-6
+
+
+class LevelView:
+    """The picture as the camera would see it turned about its optical axis until level.
+
+    Silhouettes, the pose tree and the depth readings take image rows for the world's
+    vertical; a rolled camera (its x axis not horizontal) tilts the subject in the picture,
+    and a person's median column then misses their ground point by the tilt. Turning about
+    the optical axis moves no world point in depth and maps the image by an affine warp
+    (exact for a pinhole), so the rolled picture is warped to the level camera's and tracked
+    as that camera's. The edge tests (:meth:`at_bottom`, :meth:`at_side`, :meth:`at_top`,
+    :meth:`rows_below`) are the picture's own edges, mapped into the warped image.
+
+    Parameters
+    ----------
+    camera : Camera
+        The camera at the resolution of the images to warp.
+
+    Attributes
+    ----------
+    camera : Camera
+        Level: the same centre, intrinsics and optical axis, its x axis horizontal.
+    affine : (2, 3) float64 ndarray or None
+        Pixel map from ``camera``'s image to the level one; None where it is level already
+        (or looks straight up or down, where no turn levels it).
+    """
+
+    def __init__(self, camera: Camera) -> None:
+        R = camera.R
+        # turn x' = cos a x + sin a y about z with x' horizontal and y' pointing down
+        n = math.hypot(R[0, 1], R[1, 1])
+        a = math.atan2(R[0, 1], -R[1, 1]) if n > 1e-9 else 0.0
+        self._size = (camera.width, camera.height)
+        self.affine = None
+        self.camera = camera
+        self._back = np.eye(3)[:2]  # level pixel -> the picture's pixel
+        if abs(a) < LEVEL_ROLL_RAD:
+            return
+        c, s = math.cos(a), math.sin(a)
+        Rz = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        K = np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
+        A = K @ Rz @ np.linalg.inv(K)
+        self.affine = A[:2]
+        self._back = np.linalg.inv(A)[:2]
+        R, t = Rz @ R, Rz @ camera.t
+        R[np.abs(R) < 1e-12] = 0.0  # the level twin's zeros, exactly (its tree's cache key)
+        t[np.abs(t) < 1e-12] = 0.0
+        self.camera = Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, R, t)
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        """``image`` (H, W) bool as the level camera sees it; pixels from beyond the picture False."""
+        if self.affine is None:
+            return image
+        h, w = image.shape
+        out = cv2.warpAffine(image.astype(np.uint8) * 255, self.affine, (w, h), flags=cv2.INTER_LINEAR,
+                             borderValue=0)
+        return out > 127
+
+    def _source(self, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The picture's (u, v) of the pixels of level (H, W) bool ``mask``."""
+        v, u = np.nonzero(mask)
+        b = self._back
+        return b[0, 0] * u + b[0, 1] * v + b[0, 2], b[1, 0] * u + b[1, 1] * v + b[1, 2]
+
+    def at_bottom(self, mask: np.ndarray) -> bool:
+        """Whether level (H, W) bool ``mask`` reaches the picture's bottom row."""
+        if self.affine is None:
+            return bool(mask[-1].any())
+        return bool(np.any(self._source(mask)[1] >= self._size[1] - 1.5))
+
+    def at_top(self, mask: np.ndarray) -> bool:
+        """Whether level (H, W) bool ``mask`` reaches the picture's top row."""
+        if self.affine is None:
+            return bool(mask[0].any())
+        return bool(np.any(self._source(mask)[1] <= 0.5))
+
+    def at_side(self, mask: np.ndarray) -> bool:
+        """Whether level (H, W) bool ``mask`` reaches the picture's left or right column."""
+        if self.affine is None:
+            return bool(mask[:, 0].any() or mask[:, -1].any())
+        u = self._source(mask)[0]
+        return bool(np.any((u <= 0.5) | (u >= self._size[0] - 1.5)))
+
+    def rows_below(self, u: float, v: float) -> float:
+        """Rows of the picture below level point ``(u, v)`` (0: on its bottom row), pixels."""
+        b = self._back[1]
+        return self._size[1] - 1.0 - float(b[0] * u + b[1] * v + b[2])
+
+    def rows_above(self, u: float, v: float) -> float:
+        """Rows of the picture above level point ``(u, v)`` (0: on its top row), pixels."""
+        b = self._back[1]
+        return float(b[0] * u + b[1] * v + b[2])
+
+    def bottom_edge(self, mask: np.ndarray) -> float:
+        """The level row of the picture's bottom edge (the last row's lower edge) under level
+        (H, W) bool ``mask``: its highest over the columns the mask covers."""
+        cols = np.flatnonzero(mask.any(axis=0))
+        ends = np.array([cols[0], cols[-1]], float) if cols.size else np.array([0.0, self._size[0] - 1.0])
+        b = self._back[1]  # the row where the picture's row h - 0.5 crosses each column
+        return float(((self._size[1] - 0.5 - b[2] - b[0] * ends) / b[1]).min())
 
 #: :func:`fit_camera`: standard deviation of a frame's top height about the subject's, metres
 #: (a pixel at 3 m, hair, a nod); frames further off than OUTLIER_SD of it are not upright (a

@@ -32,7 +32,7 @@ import numba
 import numpy as np
 
 from .body import PARTS, get_body, neutral_pose
-from .camera import DEFAULT_HEIGHT_M, Camera, CameraFit, fit_camera, placed, top_heights
+from .camera import DEFAULT_HEIGHT_M, Camera, CameraFit, LevelView, fit_camera, placed, top_heights
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_coverage, render_labels, render_silhouettes
 from .silhouette import (DEFAULT_UNSURE_WEIGHT, DistanceConfig, distances, distances_each, frame_weights, level_weights,
@@ -423,7 +423,9 @@ class Tracker:
                  arm_libraries: list | None = None) -> None:
         self.tree = tree
         self.camera = camera
-        self.cam = camera.scaled(*TRACK_RESOLUTION)
+        # frames are tracked as the camera turned level sees them, as the tree was rendered
+        self._level = LevelView(camera.scaled(*TRACK_RESOLUTION))
+        self.cam = self._level.camera
         self.config = config
         self.view = _TreeView(tree, config.frontal_bias, config.initial_bias)
         self.filter = TreeFilter(self.view, config.filter)
@@ -487,7 +489,7 @@ class Tracker:
         self._rest_bits = _group_bits([~m for m in moving])
         self._arm_library = arm_libraries if arm_libraries is not None else arm_libraries_of(tree)
         if config.adapt_scale:
-            self._gauge = HeightGauge(camera)
+            self._gauge = HeightGauge(camera)  # on level frames, as the tracker's
             self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
         self._view = _horizontal(self.cam.R[2])  # horizontal viewing direction
         # where the lowest pixel's ground point lies along it, from the root, for a body
@@ -524,7 +526,7 @@ class Tracker:
             # to range on (out of it too, a raised hand, or level with the camera): the
             # silhouette's size tells
             from_top = self._size_depth(mask, u_med, self._depth)
-        elif self._hand_top and from_top is not None and not at_picture_side(mask):
+        elif self._hand_top and from_top is not None and not self._level.at_side(mask):
             # a fresh track ranging on a top that is no head as on a hand raised at a height
             # assumed: the size, searched over every depth, must not say otherwise (a body
             # cut by the picture's side has no size to tell)
@@ -569,9 +571,9 @@ class Tracker:
         along = float(offset @ view)
         typical = self._typical_contact()
         offset = offset + (np.clip(along, typical - CONTACT_DEPTH_M, typical + CONTACT_DEPTH_M) - along) * view
-        at_side = at_picture_side(mask)
+        at_side = self._level.at_side(mask)
         from_feet = None
-        if np.all(np.isfinite(foot)) and foot[1] < mask.shape[0] - 1.5:
+        if np.all(np.isfinite(foot)) and self._level.rows_below(*foot) > 0.5:
             g = self.cam.ground_point(foot)
             if np.all(np.isfinite(g)) and self._could_stand_at(g, top_row):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
@@ -838,8 +840,8 @@ class Tracker:
         n = TRACK_RESOLUTION[1]
         if self._cut_row is not None:
             end = self._cut_row
-        elif mask[-1].any():
-            end = n - 0.5
+        elif self._level.at_bottom(mask):
+            end = self._level.bottom_edge(mask)
         else:
             return None
         # canonical row y shows image row (y - t) / k
@@ -900,6 +902,9 @@ class Tracker:
             (:attr:`treemocap.silhouette.DistanceConfig.unsure_weight`).
         """
         res = FrameResult(frame, time_s, mask=mask)
+        observed = mask
+        mask = self._level(mask)
+        unsure = None if unsure is None else self._level(unsure)
         self._frame = frame
         self._dt = float(np.clip(time_s - self._last_time, 1 / 120, 1.0)) if self._last_time is not None else 1 / 30
         self._last_time = time_s
@@ -913,7 +918,7 @@ class Tracker:
         if self.config.adapt_scale:
             self._measure_scale(mask)
         fresh = self.filter.nodes.size == 0
-        at_side = at_picture_side(mask)
+        at_side = self._level.at_side(mask)
         if at_side and (fresh or self._entering > 0):
             self._entering = ENTERING_FRAMES
         else:
@@ -925,11 +930,11 @@ class Tracker:
             self._depth = self._prev_depth = None
             gp = self.ground_position(mask)
             if gp is not None:
-                res = self._track(FrameResult(frame, time_s, mask=mask), mask, unsure, *gp)
+                res = self._track(FrameResult(frame, time_s, mask=observed), mask, unsure, *gp)
         if res.distance > MAX_FIT_DISTANCE:
             # no person: undo what the frame measured (depth, size, girth, the posterior)
             self._restore(before)
-            return self._lost(FrameResult(frame, time_s, mask=mask, distance=res.distance, unfit=True))
+            return self._lost(FrameResult(frame, time_s, mask=observed, distance=res.distance, unfit=True))
         self._frames_lost = 0
         if res.pose is not None and self._depth is not None:
             res.depth_m = self._depth
@@ -1018,7 +1023,7 @@ class Tracker:
         d_best = float(found["d2"][j])
         pose_i = int(self.tree.levels[2].rep[node])
         if cfg.adapt_girth and len(self._girth_samples) < GIRTH_FRAMES and self._girth_frame != self._frame \
-                and not (mask[0].any() or at_picture_side(mask)):
+                and not (self._level.at_top(mask) or self._level.at_side(mask)):
             self._girth_frame = self._frame  # a fresh track's first frame is tracked twice
             self._measure_girth(observed, node, off, TRACK_RESOLUTION[1] if below is None
                                 else int(np.argmax(below[:, 0])))
@@ -1696,21 +1701,24 @@ class HeightGauge:
     Parameters
     ----------
     camera : Camera
-        Any resolution; silhouettes are measured at ``TRACK_RESOLUTION``.
+        Any resolution; silhouettes are measured at ``TRACK_RESOLUTION`` as the camera
+        turned level sees them (:attr:`level`).
     """
 
     def __init__(self, camera: Camera) -> None:
         from .body import select_body
 
-        self.cam = camera.scaled(*TRACK_RESOLUTION)
+        self.level = LevelView(camera.scaled(*TRACK_RESOLUTION))
+        self.cam = self.level.camera
         foot = foot_pixels(standing_silhouette(select_body(height=1.70), self.cam)[None])[0]
         anchor, _ = canonical_anchor(self.cam)
         self._toe = self.cam.ground_point(foot) - anchor if np.all(np.isfinite(foot)) else np.zeros(3)
 
     def __call__(self, mask: np.ndarray) -> float | None:
-        """Height in metres of the (240, 320) bool silhouette ``mask``, or None where the
-        silhouette is too small or touches the image's top or bottom edge."""
-        ends = _extents(mask)
+        """Height in metres of the (240, 320) bool silhouette ``mask`` (level: :attr:`level`
+        of the camera's), or None where the silhouette is too small or touches the picture's
+        top or bottom edge."""
+        ends = _extents(mask, self.level)
         if ends is None:
             return None
         foot, top = ends
@@ -1727,14 +1735,23 @@ class HeightGauge:
         return h if 0.3 < h < 3.0 else None
 
 
-def _extents(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+def _extents(mask: np.ndarray, level: LevelView | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """Lowest pixel (:func:`foot_pixels`) and top pixel (the top row's middle, at its upper
     edge), (u, v) each, of a silhouette with 10 or more rows of 2 pixels that touches neither
-    the picture's top nor its bottom edge; else None."""
+    the picture's top nor its bottom edge (within a row; those of ``level``'s picture where
+    given, else the array's); else None."""
     rows = np.flatnonzero(mask.sum(axis=1) >= 2)
-    if rows.size < 10 or rows[-1] >= mask.shape[0] - 2 or rows[0] <= 1:
+    if rows.size < 10:
         return None
-    top = np.array([np.flatnonzero(mask[rows[0]]).mean(), rows[0] - 0.5])
+    low, high = np.flatnonzero(mask[rows[-1]]), np.flatnonzero(mask[rows[0]])
+    if level is None:
+        near_edge = rows[-1] >= mask.shape[0] - 2 or rows[0] <= 1
+    else:
+        near_edge = min(level.rows_below(u, rows[-1]) for u in (low[0], low[-1])) <= 1 \
+            or min(level.rows_above(u, rows[0]) for u in (high[0], high[-1])) <= 1
+    if near_edge:
+        return None
+    top = np.array([high.mean(), rows[0] - 0.5])
     return foot_pixels(mask[None])[0], top
 
 
@@ -2066,7 +2083,7 @@ def estimate_height(masks: list[np.ndarray], camera: Camera) -> float | None:
     The median of :class:`HeightGauge` over the frames, or None when no frame measures.
     """
     gauge = HeightGauge(camera)
-    hs = [h for h in map(gauge, masks) if h is not None]
+    hs = [h for h in (gauge(gauge.level(m)) for m in masks) if h is not None]
     return float(np.median(hs)) if hs else None
 
 

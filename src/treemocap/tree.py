@@ -46,7 +46,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import cache
-from .camera import Camera
+from .camera import Camera, LevelView
 from .silhouette import (LEVEL_SHAPES, Runs, concatenate_runs, masks_to_runs, pyramid,
                          runs_from_arrays, runs_to_arrays, runs_to_masks)
 from .skeleton import contract_joints, forward_kinematics
@@ -149,7 +149,8 @@ class PoseTree:
         world metres, canonical placement.
     body_id : str
     camera : Camera
-        The 320x240 camera the silhouettes were rendered with.
+        The 320x240 camera the silhouettes were rendered with: the given one turned level
+        about its optical axis (:class:`treemocap.camera.LevelView`).
     anchor : (3,) float ndarray
         Canonical ground point below the root, world metres.
     facing_yaw : float
@@ -508,7 +509,8 @@ def build_tree(body, camera: Camera, *, mocap_dir: str | Path | None = None,
     ----------
     body : treemocap.body.BodyModel
     camera : Camera
-        Any resolution; silhouettes are rendered with its 320x240 version.
+        Any resolution; silhouettes are rendered with its 320x240 version, turned level (a
+        rolled camera's tree is its level twin's).
     mocap_dir : path, optional
         Mocap folder (see ``treemocap.cache.mocap_dir``).
     config : TreeConfig
@@ -525,7 +527,7 @@ def build_tree(body, camera: Camera, *, mocap_dir: str | Path | None = None,
 
     t0 = time.perf_counter()
     times = {}
-    cam = camera.scaled(*TRACK_RESOLUTION)
+    cam = LevelView(camera.scaled(*TRACK_RESOLUTION)).camera  # a rolled camera's tree is its level twin's
     anchor, facing = canonical_anchor(cam)
     db = database if database is not None else load_pose_database(mocap_dir)
     poses = put_on_floor(body, db.poses(body.skeleton), per_frame=True)
@@ -605,7 +607,7 @@ def build_tree(body, camera: Camera, *, mocap_dir: str | Path | None = None,
 
 
 def _camera_key(camera: Camera) -> list:
-    c = camera.scaled(*TRACK_RESOLUTION)
+    c = LevelView(camera.scaled(*TRACK_RESOLUTION)).camera
     anchor, _ = canonical_anchor(c)  # where the trees are rendered: the rule placing it may change
     return [round(v, 4) for v in (c.fx, c.fy, c.cx, c.cy, *c.R.ravel(), *c.t, *anchor)]
 

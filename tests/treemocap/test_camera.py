@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from treemocap.camera import Camera, default_camera, fit_camera, pitched_camera, top_heights
+from treemocap.camera import LEVEL_ROLL_RAD, Camera, LevelView, default_camera, fit_camera, pitched_camera, top_heights
 
 SUBJECT_TOP_M, TOE_M = 1.70, 0.15
 
@@ -74,3 +74,69 @@ def test_fit_camera_leaves_out_frames_that_are_not_upright():
 def test_fit_camera_refuses_no_frames():
     with pytest.raises(ValueError, match="at least one frame"):
         fit_camera(np.zeros((0, 2)), np.zeros((0, 2)), default_camera(), subject_top_m=1.7, toe_m=0.1)
+
+
+def _rolled(cam: Camera, roll_deg: float) -> Camera:
+    """``cam`` turned ``roll_deg`` about its optical axis (counter-clockwise in the picture)."""
+    a = math.radians(roll_deg)
+    Rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, Rz @ cam.R, Rz @ cam.t)
+
+
+def test_a_level_cameras_view_is_itself():
+    cam = pitched_camera(320, 240, height_m=2.0, pitch_deg=20.0)
+    view = LevelView(cam)
+    assert view.affine is None and view.camera is cam
+    mask = np.zeros((240, 320), bool)
+    mask[100:239, 150:170] = True
+    assert view(mask) is mask and not view.at_bottom(mask) and not view.at_side(mask)
+    mask[239, 160] = mask[50, 0] = True
+    assert view.at_bottom(mask) and view.at_side(mask) and not view.at_top(mask)
+    assert view.bottom_edge(mask) == 239.5 and view.rows_below(160, 237) == 2
+
+
+@given(st.floats(-40, 40), st.floats(-30, 45), st.floats(-180, 180), st.floats(0.8, 1.25))
+def test_level_view_maps_a_rolled_picture_to_the_level_cameras(roll, pitch, yaw, aspect):
+    """Turned about the optical axis, every world point lands where the level camera sees it."""
+    base = pitched_camera(320, 240, height_m=1.5, pitch_deg=pitch)
+    a = math.radians(yaw)
+    turn = np.array([[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]])
+    base = Camera(320, 240, base.fx, base.fy * aspect, 150.0, 130.0, base.R @ turn, base.t)
+    cam = _rolled(base, roll)
+    view = LevelView(cam)
+    level = view.camera
+    assert abs(level.R[0, 1]) <= LEVEL_ROLL_RAD and level.R[1, 1] < 0  # x horizontal, y down
+    assert np.allclose(level.R[2], cam.R[2]) and np.allclose(level.center, cam.center)
+    pts = level.center + np.random.default_rng(0).normal(size=(20, 3)) + 4.0 * level.R[2]
+    uv = cam.project(pts)
+    mapped = uv @ (np.eye(2) if view.affine is None else view.affine[:, :2].T) + \
+        (0.0 if view.affine is None else view.affine[:, 2])
+    assert np.allclose(mapped, level.project(pts), atol=1e-3)
+    assert np.allclose(level.R, base.R, atol=1e-6) and np.allclose(level.t, base.t, atol=1e-5)
+
+
+def test_level_view_edges_are_the_pictures_turned():
+    """In the warped picture the bottom edge slants: a silhouette reaching it is at the bottom
+    and at no side; one as low where the picture goes on below is not at the bottom."""
+    view = LevelView(_rolled(default_camera(320, 240), 8.0))
+    inside = view(np.ones((240, 320), bool))
+    assert not inside[-1].all() and inside[120, 160]
+    rows = np.array([np.flatnonzero(inside[:, u]).max() for u in (200, 280)])
+    assert abs(rows[0] - rows[1]) >= 9  # 80 columns at 8 degrees: 11 rows
+    low, high = (200, 280) if rows[0] < rows[1] else (280, 200)
+    r = min(rows)
+    for u, expected in ((low, True), (high, False)):
+        mask = np.zeros((240, 320), bool)
+        mask[r - 30:r + 1, u - 3:u + 4] = True
+        assert view.at_bottom(mask) is expected
+        assert not view.at_side(mask) and not view.at_top(mask)
+        assert (view.rows_below(u, r) < 1.0) is expected
+    mask = np.zeros((240, 320), bool)
+    mask[r - 30:r + 1, low - 3:low + 4] = True
+    assert view.bottom_edge(mask) == pytest.approx(r + 0.5, abs=1.0)
+    mask = np.zeros((240, 320), bool)
+    mask[100:140, 150:170] = True
+    assert not (view.at_bottom(mask) or view.at_side(mask) or view.at_top(mask))
+    assert view.rows_below(160, 139) > 50
+    mask[100:140, 0:3] = inside[100:140, 0:3]  # the left edge, turned
+    assert view.at_side(mask) and not view.at_bottom(mask)

@@ -1042,3 +1042,53 @@ def test_a_fresh_tracks_top_reading_must_agree_with_the_size(small_tree, monkeyp
         tr._depth = None
         tr.ground_position(mask)
         assert tr._reading == pytest.approx(want)
+
+
+def _rolled(cam: Camera, roll_deg: float) -> Camera:
+    a = np.radians(roll_deg)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, Rz @ cam.R, Rz @ cam.t)
+
+
+def _track_errors(tree, cam, masks, truth):
+    tr = Tracker(tree, cam)
+    errs, px = [], []
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+        assert r.joints_3d is not None, i
+        errs.append(np.linalg.norm(r.joints_3d - truth[i], axis=1).mean())
+        px.append(np.linalg.norm(r.joints_2d - cam.project(r.joints_3d), axis=1).max())
+    return np.array(errs), np.array(px)
+
+
+@pytest.mark.parametrize("roll", [-7.0, 5.0])
+def test_a_rolled_camera_tracks_as_the_level_one(small_tree, shared_mocap, roll):
+    """A camera turned about its optical axis tilts the person in the picture; the frames are
+    turned back, so the tree of the level camera serves and the error is the level one's."""
+    body = get_body("M04")
+    level, _, truth, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 25, 6))
+    cam = _rolled(level, roll)
+    level_err, _ = _track_errors(small_tree, level, render_silhouettes(body, poses, level.scaled(320, 240)), truth)
+    err, px = _track_errors(small_tree, cam, render_silhouettes(body, poses, cam.scaled(320, 240)), truth)
+    assert err.mean() < level_err.mean() + 0.01, (err.mean(), level_err.mean())
+    assert px.max() < 1e-6  # reported in the rolled camera's own pixels
+
+
+def test_feet_below_a_rolled_pictures_edge_cost_nothing(wide_tree, shared_mocap):
+    """A 16:9 webcam rolled 6 degrees cuts the shins off along a slanted edge: the rows
+    beyond it are free as below a level picture's, and the depth holds."""
+    body = get_body("M04")
+    _, _, truth, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 20, 6), shift=(0.2, 0.3),
+                                   clip="02_04")
+    cam = _rolled(default_camera(1280, 720), 6.0)
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    assert masks[:, -1].any(axis=1).all()
+    tr = Tracker(wide_tree, cam)
+    errs, depth = [], []
+    for i, m in enumerate(masks):
+        r = tr.process_mask(m, i, i / 30)
+        assert r.joints_3d is not None, i
+        errs.append(np.linalg.norm(r.joints_3d - truth[i], axis=1).mean())
+        depth.append(cam.world_to_camera(r.root)[2] - cam.world_to_camera(poses[i, :3])[2])
+    assert np.mean(errs) < 0.15, np.mean(errs)
+    assert np.abs(np.median(depth)) < 0.15, np.median(depth)

@@ -254,6 +254,14 @@ class LevelView:
         R[np.abs(R) < 1e-12] = 0.0  # the level twin's zeros, exactly (its tree's cache key)
         t[np.abs(t) < 1e-12] = 0.0
         self.camera = Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, R, t)
+        # the level pixels on the picture's last row, first row and side columns (flat indices)
+        h, w = camera.height, camera.width
+        v, u = np.mgrid[0:h, 0:w]
+        b = self._back
+        su, sv = b[0, 0] * u + b[0, 1] * v + b[0, 2], b[1, 0] * u + b[1, 1] * v + b[1, 2]
+        self._bottom = np.flatnonzero((sv >= h - 1.5) & (sv < h + 0.5))
+        self._top = np.flatnonzero((sv <= 0.5) & (sv > -1.5))
+        self._side = np.flatnonzero(((su <= 0.5) & (su > -1.5)) | ((su >= w - 1.5) & (su < w + 0.5)))
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         """``image`` (H, W) bool as the level camera sees it; pixels from beyond the picture False."""
@@ -264,30 +272,23 @@ class LevelView:
                              borderValue=0)
         return out > 127
 
-    def _source(self, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The picture's (u, v) of the pixels of level (H, W) bool ``mask``."""
-        v, u = np.nonzero(mask)
-        b = self._back
-        return b[0, 0] * u + b[0, 1] * v + b[0, 2], b[1, 0] * u + b[1, 1] * v + b[1, 2]
-
     def at_bottom(self, mask: np.ndarray) -> bool:
         """Whether level (H, W) bool ``mask`` reaches the picture's bottom row."""
         if self.affine is None:
             return bool(mask[-1].any())
-        return bool(np.any(self._source(mask)[1] >= self._size[1] - 1.5))
+        return bool(mask.ravel()[self._bottom].any())
 
     def at_top(self, mask: np.ndarray) -> bool:
         """Whether level (H, W) bool ``mask`` reaches the picture's top row."""
         if self.affine is None:
             return bool(mask[0].any())
-        return bool(np.any(self._source(mask)[1] <= 0.5))
+        return bool(mask.ravel()[self._top].any())
 
     def at_side(self, mask: np.ndarray) -> bool:
         """Whether level (H, W) bool ``mask`` reaches the picture's left or right column."""
         if self.affine is None:
             return bool(mask[:, 0].any() or mask[:, -1].any())
-        u = self._source(mask)[0]
-        return bool(np.any((u <= 0.5) | (u >= self._size[0] - 1.5)))
+        return bool(mask.ravel()[self._side].any())
 
     def rows_below(self, u: float, v: float) -> float:
         """Rows of the picture below level point ``(u, v)`` (0: on its bottom row), pixels."""

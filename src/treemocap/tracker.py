@@ -893,7 +893,8 @@ class Tracker:
         Parameters
         ----------
         mask : (240, 320) bool ndarray
-            Observed silhouette at the tracking resolution.
+            Observed silhouette at the tracking resolution, as the camera sees it (a rolled
+            camera's is turned level here: :class:`treemocap.camera.LevelView`).
         frame : int
         time_s : float
         unsure : (240, 320) bool ndarray, optional
@@ -902,7 +903,7 @@ class Tracker:
             (:attr:`treemocap.silhouette.DistanceConfig.unsure_weight`).
         """
         res = FrameResult(frame, time_s, mask=mask)
-        observed = mask
+        given = mask
         mask = self._level(mask)
         unsure = None if unsure is None else self._level(unsure)
         self._frame = frame
@@ -930,11 +931,11 @@ class Tracker:
             self._depth = self._prev_depth = None
             gp = self.ground_position(mask)
             if gp is not None:
-                res = self._track(FrameResult(frame, time_s, mask=observed), mask, unsure, *gp)
+                res = self._track(FrameResult(frame, time_s, mask=given), mask, unsure, *gp)
         if res.distance > MAX_FIT_DISTANCE:
             # no person: undo what the frame measured (depth, size, girth, the posterior)
             self._restore(before)
-            return self._lost(FrameResult(frame, time_s, mask=observed, distance=res.distance, unfit=True))
+            return self._lost(FrameResult(frame, time_s, mask=given, distance=res.distance, unfit=True))
         self._frames_lost = 0
         if res.pose is not None and self._depth is not None:
             res.depth_m = self._depth

@@ -24,6 +24,13 @@ def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0
     return cam, masks, truth, p
 
 
+def _rolled(cam: Camera, roll_deg: float) -> Camera:
+    """``cam`` turned ``roll_deg`` about its optical axis."""
+    a = np.radians(roll_deg)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, Rz @ cam.R, Rz @ cam.t)
+
+
 def test_tracks_a_short_sequence(small_tree, shared_mocap):
     body = get_body("M04")
     cam, masks, truth, poses = _sequence(shared_mocap, body)
@@ -88,18 +95,18 @@ def test_occluded_mask_maps_parts_to_joints():
     assert not occluded_mask(0)[0].any()
 
 
-def test_estimate_height():
-    from treemocap.body import neutral_pose
+@pytest.mark.parametrize("roll", [0.0, 8.0])
+def test_estimate_height(roll):
+    from treemocap.body import neutral_pose, put_on_floor
 
-    from treemocap.body import put_on_floor
-
+    cam = _rolled(default_camera(), roll)
     for bid, x in (("M10", 0.4), ("C03", -0.3), ("W01", 0.0)):
         body = get_body(bid)
         p = neutral_pose(arm_down_deg=70.0)
         p[0], p[2] = x, 0.3
         p = put_on_floor(body, p[None], per_frame=True)
-        m = render_silhouettes(body, p, default_camera().scaled(320, 240))
-        h = estimate_height(list(m), default_camera())
+        m = render_silhouettes(body, p, cam.scaled(320, 240))
+        h = estimate_height(list(m), cam)
         assert h == pytest.approx(body.height_m, rel=0.04), bid
 
 
@@ -1042,12 +1049,6 @@ def test_a_fresh_tracks_top_reading_must_agree_with_the_size(small_tree, monkeyp
         tr._depth = None
         tr.ground_position(mask)
         assert tr._reading == pytest.approx(want)
-
-
-def _rolled(cam: Camera, roll_deg: float) -> Camera:
-    a = np.radians(roll_deg)
-    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-    return Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, Rz @ cam.R, Rz @ cam.t)
 
 
 def _track_errors(tree, cam, masks, truth):

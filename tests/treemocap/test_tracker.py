@@ -632,12 +632,14 @@ def wide_tree(small_database):
                       config=TreeConfig(thresholds=(0.02, 0.012, 0.005)))
 
 
-def test_tracks_a_person_whose_feet_are_out_of_the_picture(wide_tree, shared_mocap):
-    """Standing 2.7 m from a 16:9 webcam, the person is seen down to the shins only."""
+@pytest.mark.parametrize("roll", [0.0, 6.0])
+def test_tracks_a_person_whose_feet_are_out_of_the_picture(wide_tree, shared_mocap, roll):
+    """Standing 2.7 m from a 16:9 webcam, the person is seen down to the shins only; rolled,
+    the camera cuts them along a slanted edge, and the rows beyond it are free all the same."""
     body = get_body("M04")
     _, _, truth, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 20, 6), shift=(0.2, 0.3),
                                    clip="02_04")
-    cam = default_camera(1280, 720)
+    cam = _rolled(default_camera(1280, 720), roll)
     masks = render_silhouettes(body, poses, cam.scaled(320, 240))
     assert masks[:, -1].any(axis=1).all()  # the legs run off the bottom edge
     tr = Tracker(wide_tree, cam)
@@ -1073,23 +1075,3 @@ def test_a_rolled_camera_tracks_as_the_level_one(small_tree, shared_mocap, roll)
     err, px = _track_errors(small_tree, cam, render_silhouettes(body, poses, cam.scaled(320, 240)), truth)
     assert err.mean() < level_err.mean() + 0.01, (err.mean(), level_err.mean())
     assert px.max() < 1e-6  # reported in the rolled camera's own pixels
-
-
-def test_feet_below_a_rolled_pictures_edge_cost_nothing(wide_tree, shared_mocap):
-    """A 16:9 webcam rolled 6 degrees cuts the shins off along a slanted edge: the rows
-    beyond it are free as below a level picture's, and the depth holds."""
-    body = get_body("M04")
-    _, _, truth, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 20, 6), shift=(0.2, 0.3),
-                                   clip="02_04")
-    cam = _rolled(default_camera(1280, 720), 6.0)
-    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
-    assert masks[:, -1].any(axis=1).all()
-    tr = Tracker(wide_tree, cam)
-    errs, depth = [], []
-    for i, m in enumerate(masks):
-        r = tr.process_mask(m, i, i / 30)
-        assert r.joints_3d is not None, i
-        errs.append(np.linalg.norm(r.joints_3d - truth[i], axis=1).mean())
-        depth.append(cam.world_to_camera(r.root)[2] - cam.world_to_camera(poses[i, :3])[2])
-    assert np.mean(errs) < 0.15, np.mean(errs)
-    assert np.abs(np.median(depth)) < 0.15, np.median(depth)

@@ -488,13 +488,14 @@ class Tracker:
         # bit k: the triangles that stay when limb k moves (one render gives every limb's rest)
         self._rest_bits = _group_bits([~m for m in moving])
         self._arm_library = arm_libraries if arm_libraries is not None else arm_libraries_of(tree)
-        if config.adapt_scale:
-            self._gauge = HeightGauge(camera)  # on level frames, as the tracker's
-            self._model_height = self._gauge(standing_silhouette(self._body, self.cam))
         self._view = _horizontal(self.cam.R[2])  # horizontal viewing direction
         # where the lowest pixel's ground point lies along it, from the root, for a body
         # standing at each heading (0 = facing the camera): toes, side or heels
         self._standing_contact = contact_by_heading(self._body, tree.camera)
+        if config.adapt_scale:
+            self._gauge = HeightGauge(camera)  # on level frames, as the tracker's
+            self._model_height = self._gauge(standing_silhouette(self._body, self.cam),
+                                             toe_m=float(self._standing_contact[0]))
         self._heading: float | None = None  # body front relative to facing the camera, radians
         self._hand_top = False  # set by :meth:`_feet_and_top`
 
@@ -1142,7 +1143,7 @@ class Tracker:
         """
         if len(self._heights) >= SCALE_FRAMES or self._model_height is None or self._cut_row is not None:
             return
-        h = self._gauge(mask)
+        h = self._gauge(mask, toe_m=self._typical_contact() if self._walking() else None)
         if h is None:
             return
         self._seen_heights.append(h)
@@ -1715,15 +1716,21 @@ class HeightGauge:
         anchor, _ = canonical_anchor(self.cam)
         self._toe = self.cam.ground_point(foot) - anchor if np.all(np.isfinite(foot)) else np.zeros(3)
 
-    def __call__(self, mask: np.ndarray) -> float | None:
+    def __call__(self, mask: np.ndarray, toe_m: float | None = None) -> float | None:
         """Height in metres of the (240, 320) bool silhouette ``mask`` (level: :attr:`level`
         of the camera's), or None where the silhouette is too small or touches the picture's
-        top or bottom edge."""
+        top or bottom edge.
+
+        ``toe_m``: where the lowest pixel's ground point lies from the subject's root along
+        the camera's horizontal viewing direction, metres (negative: nearer; seen from behind
+        it is the heels, not the toes, :func:`contact_by_heading`); default: that of the 1.70 m
+        model standing facing the camera."""
         ends = _extents(mask, self.level)
         if ends is None:
             return None
         foot, top = ends
-        g = self.cam.ground_point(foot) - self._toe
+        toe = self._toe if toe_m is None else toe_m * _horizontal(self.cam.R[2])
+        g = self.cam.ground_point(foot) - toe
         if not np.all(np.isfinite(g)):
             return None
         c = self.cam.center

@@ -9,7 +9,8 @@ from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
 from treemocap.tracker import (GIRTH_FRAMES, MAX_FIT_DISTANCE, RELOCK_FRAMES, SHADOW_REACH_M, SIDEWAYS_MIN_PX, Tracker, TrackerConfig,
-                               contact_by_heading, estimate_height, median_column, occluded_mask, sideways)
+                               contact_by_heading, estimate_height, median_column, occluded_mask, sideways,
+                               standing_silhouette)
 
 
 def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2), clip="05_04"):
@@ -109,6 +110,19 @@ def test_estimate_height(roll):
         h = estimate_height(list(m), cam)
         assert h == pytest.approx(body.height_m, rel=0.04), bid
 
+
+def test_height_seen_from_behind_is_ranged_from_the_heels():
+    """From behind the lowest pixel is a heel, some 20 cm nearer the root than the toes are
+    from the front: ranged as the toes, the subject reads several percent tall."""
+    from treemocap.tracker import HeightGauge
+
+    body, cam = get_body("W04"), default_camera()
+    gauge = HeightGauge(cam)
+    table = contact_by_heading(body, cam.scaled(320, 240))
+    front, back = standing_silhouette(body, cam.scaled(320, 240), np.array([0.0, np.pi]))
+    assert gauge(front, toe_m=table[0]) == pytest.approx(body.height_m, rel=0.015)
+    assert gauge(back, toe_m=table[table.size // 2]) == pytest.approx(body.height_m, rel=0.015)
+    assert gauge(back) > 1.03 * body.height_m  # the toes' offset, which the heels lack
 
 def test_view_twin_has_the_same_silhouette_and_faces_the_other_way(shared_mocap):
     from treemocap.body import neutral_pose, put_on_floor

@@ -203,7 +203,6 @@ def pitched_camera(width: int, height: int, *, hfov_deg: float = DEFAULT_HFOV_DE
     return look_at_camera(eye, eye + forward, width=width, height=height, hfov_deg=hfov_deg)
 
 
-
 #: :class:`LevelView`: a camera rolled less than this (radians) counts as level.
 LEVEL_ROLL_RAD = 1e-6
 
@@ -238,22 +237,20 @@ class LevelView:
         # turn x' = cos a x + sin a y about z with x' horizontal and y' pointing down
         n = math.hypot(R[0, 1], R[1, 1])
         a = math.atan2(R[0, 1], -R[1, 1]) if n > 1e-9 else 0.0
-        self._size = (camera.width, camera.height)
         self.affine = None
         self.camera = camera
         self._back = np.eye(3)[:2]  # level pixel -> the picture's pixel
-        if abs(a) < LEVEL_ROLL_RAD:
-            return
-        c, s = math.cos(a), math.sin(a)
-        Rz = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
-        K = np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
-        A = K @ Rz @ np.linalg.inv(K)
-        self.affine = A[:2]
-        self._back = np.linalg.inv(A)[:2]
-        R, t = Rz @ R, Rz @ camera.t
-        R[np.abs(R) < 1e-12] = 0.0  # the level twin's zeros, exactly (its tree's cache key)
-        t[np.abs(t) < 1e-12] = 0.0
-        self.camera = Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, R, t)
+        if abs(a) >= LEVEL_ROLL_RAD:
+            c, s = math.cos(a), math.sin(a)
+            Rz = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+            K = np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
+            A = K @ Rz @ np.linalg.inv(K)
+            self.affine = A[:2]
+            self._back = np.linalg.inv(A)[:2]
+            R, t = Rz @ R, Rz @ camera.t
+            R[np.abs(R) < 1e-12] = 0.0  # the level twin's zeros, exactly (its tree's cache key)
+            t[np.abs(t) < 1e-12] = 0.0
+            self.camera = Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, R, t)
         # the level pixels on the picture's last row, first row and side columns (flat indices)
         h, w = camera.height, camera.width
         v, u = np.mgrid[0:h, 0:w]
@@ -274,26 +271,20 @@ class LevelView:
 
     def at_bottom(self, mask: np.ndarray) -> bool:
         """Whether level (H, W) bool ``mask`` reaches the picture's bottom row."""
-        if self.affine is None:
-            return bool(mask[-1].any())
         return bool(mask.ravel()[self._bottom].any())
 
     def at_top(self, mask: np.ndarray) -> bool:
         """Whether level (H, W) bool ``mask`` reaches the picture's top row."""
-        if self.affine is None:
-            return bool(mask[0].any())
         return bool(mask.ravel()[self._top].any())
 
     def at_side(self, mask: np.ndarray) -> bool:
         """Whether level (H, W) bool ``mask`` reaches the picture's left or right column."""
-        if self.affine is None:
-            return bool(mask[:, 0].any() or mask[:, -1].any())
         return bool(mask.ravel()[self._side].any())
 
     def rows_below(self, u: float, v: float) -> float:
         """Rows of the picture below level point ``(u, v)`` (0: on its bottom row), pixels."""
         b = self._back[1]
-        return self._size[1] - 1.0 - float(b[0] * u + b[1] * v + b[2])
+        return self.camera.height - 1.0 - float(b[0] * u + b[1] * v + b[2])
 
     def rows_above(self, u: float, v: float) -> float:
         """Rows of the picture above level point ``(u, v)`` (0: on its top row), pixels."""
@@ -304,9 +295,9 @@ class LevelView:
         """The level row of the picture's bottom edge (the last row's lower edge) under level
         (H, W) bool ``mask``: its highest over the columns the mask covers."""
         cols = np.flatnonzero(mask.any(axis=0))
-        ends = np.array([cols[0], cols[-1]], float) if cols.size else np.array([0.0, self._size[0] - 1.0])
+        ends = np.array([cols[0], cols[-1]], float) if cols.size else np.array([0.0, self.camera.width - 1.0])
         b = self._back[1]  # the row where the picture's row h - 0.5 crosses each column
-        return float(((self._size[1] - 0.5 - b[2] - b[0] * ends) / b[1]).min())
+        return float(((self.camera.height - 0.5 - b[2] - b[0] * ends) / b[1]).min())
 
 #: :func:`fit_camera`: standard deviation of a frame's top height about the subject's, metres
 #: (a pixel at 3 m, hair, a nod); frames further off than OUTLIER_SD of it are not upright (a

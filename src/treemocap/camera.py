@@ -203,6 +203,15 @@ def pitched_camera(width: int, height: int, *, hfov_deg: float = DEFAULT_HFOV_DE
     return look_at_camera(eye, eye + forward, width=width, height=height, hfov_deg=hfov_deg)
 
 
+def rolled_camera(camera: Camera, roll_deg: float) -> Camera:
+    """``camera`` turned ``roll_deg`` degrees about its optical axis (counter-clockwise in
+    the picture); :class:`LevelView` turns it back."""
+    a = math.radians(roll_deg)
+    Rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return Camera(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, Rz @ camera.R,
+                  Rz @ camera.t)
+
+
 #: :class:`LevelView`: a camera rolled less than this (radians) counts as level.
 LEVEL_ROLL_RAD = 1e-6
 

@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from treemocap.camera import LEVEL_ROLL_RAD, Camera, LevelView, default_camera, fit_camera, pitched_camera, top_heights
+from treemocap.camera import (LEVEL_ROLL_RAD, Camera, LevelView, default_camera, fit_camera, pitched_camera,
+                              rolled_camera, top_heights)
 
 SUBJECT_TOP_M, TOE_M = 1.70, 0.15
 
@@ -76,13 +77,6 @@ def test_fit_camera_refuses_no_frames():
         fit_camera(np.zeros((0, 2)), np.zeros((0, 2)), default_camera(), subject_top_m=1.7, toe_m=0.1)
 
 
-def _rolled(cam: Camera, roll_deg: float) -> Camera:
-    """``cam`` turned ``roll_deg`` about its optical axis (counter-clockwise in the picture)."""
-    a = math.radians(roll_deg)
-    Rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
-    return Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, Rz @ cam.R, Rz @ cam.t)
-
-
 def test_a_level_cameras_view_is_itself():
     cam = pitched_camera(320, 240, height_m=2.0, pitch_deg=20.0)
     view = LevelView(cam)
@@ -102,7 +96,7 @@ def test_level_view_maps_a_rolled_picture_to_the_level_cameras(roll, pitch, yaw,
     a = math.radians(yaw)
     turn = np.array([[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]])
     base = Camera(320, 240, base.fx, base.fy * aspect, 150.0, 130.0, base.R @ turn, base.t)
-    cam = _rolled(base, roll)
+    cam = rolled_camera(base, roll)
     view = LevelView(cam)
     level = view.camera
     assert abs(level.R[0, 1]) <= LEVEL_ROLL_RAD and level.R[1, 1] < 0  # x horizontal, y down
@@ -118,7 +112,7 @@ def test_level_view_maps_a_rolled_picture_to_the_level_cameras(roll, pitch, yaw,
 def test_level_view_edges_are_the_pictures_turned():
     """In the warped picture the bottom edge slants: a silhouette reaching it is at the bottom
     and at no side; one as low where the picture goes on below is not at the bottom."""
-    view = LevelView(_rolled(default_camera(320, 240), 8.0))
+    view = LevelView(rolled_camera(default_camera(320, 240), 8.0))
     inside = view(np.ones((240, 320), bool))
     assert not inside[-1].all() and inside[120, 160]
     rows = np.array([np.flatnonzero(inside[:, u]).max() for u in (200, 280)])

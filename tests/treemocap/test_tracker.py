@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from treemocap.body import get_body
-from treemocap.camera import Camera, default_camera
+from treemocap.camera import Camera, default_camera, rolled_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
@@ -23,13 +23,6 @@ def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0
     masks = render_silhouettes(body, p, cam.scaled(320, 240))
     truth = contract_joints(forward_kinematics(body.skeleton, p)[0])
     return cam, masks, truth, p
-
-
-def _rolled(cam: Camera, roll_deg: float) -> Camera:
-    """``cam`` turned ``roll_deg`` about its optical axis."""
-    a = np.radians(roll_deg)
-    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-    return Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, Rz @ cam.R, Rz @ cam.t)
 
 
 def test_tracks_a_short_sequence(small_tree, shared_mocap):
@@ -100,7 +93,7 @@ def test_occluded_mask_maps_parts_to_joints():
 def test_estimate_height(roll):
     from treemocap.body import neutral_pose, put_on_floor
 
-    cam = _rolled(default_camera(), roll)
+    cam = rolled_camera(default_camera(), roll)
     for bid, x in (("M10", 0.4), ("C03", -0.3), ("W01", 0.0)):
         body = get_body(bid)
         p = neutral_pose(arm_down_deg=70.0)
@@ -653,7 +646,7 @@ def test_tracks_a_person_whose_feet_are_out_of_the_picture(wide_tree, shared_moc
     body = get_body("M04")
     _, _, truth, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 20, 6), shift=(0.2, 0.3),
                                    clip="02_04")
-    cam = _rolled(default_camera(1280, 720), roll)
+    cam = rolled_camera(default_camera(1280, 720), roll)
     masks = render_silhouettes(body, poses, cam.scaled(320, 240))
     assert masks[:, -1].any(axis=1).all()  # the legs run off the bottom edge
     tr = Tracker(wide_tree, cam)
@@ -1084,7 +1077,7 @@ def test_a_rolled_camera_tracks_as_the_level_one(small_tree, shared_mocap, roll)
     turned back, so the tree of the level camera serves and the error is the level one's."""
     body = get_body("M04")
     level, _, truth, poses = _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 25, 6))
-    cam = _rolled(level, roll)
+    cam = rolled_camera(level, roll)
     level_err, _ = _track_errors(small_tree, level, render_silhouettes(body, poses, level.scaled(320, 240)), truth)
     err, px = _track_errors(small_tree, cam, render_silhouettes(body, poses, cam.scaled(320, 240)), truth)
     assert err.mean() < level_err.mean() + 0.01, (err.mean(), level_err.mean())

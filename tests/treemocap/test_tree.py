@@ -3,7 +3,7 @@ import pytest
 
 from treemocap.cache import CacheError
 from treemocap.silhouette import LEVEL_SHAPES, masks_to_runs, runs_to_masks
-from treemocap.camera import Camera, default_camera
+from treemocap.camera import default_camera, rolled_camera
 from treemocap.tree import (ANCHOR_STEP_M, WHOLE_HEIGHT_M, WHOLE_MARGIN, TreeConfig, canonical_anchor, foot_pixels,
                             load_tree, pair_xor, save_tree, tree_key, tree_sheet, tree_summary)
 
@@ -133,9 +133,7 @@ def test_foot_pixels_match_their_definition(seed):
 
 def test_a_rolled_camera_shares_its_level_twins_tree_key():
     level = default_camera()
-    a = np.radians(4.0)
-    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-    rolled = Camera(640, 480, level.fx, level.fy, level.cx, level.cy, Rz @ level.R, Rz @ level.t)
+    rolled = rolled_camera(level, 4.0)
     pitched = default_camera(height_m=1.2)
     keys = [tree_key("M04", c, TreeConfig(), "db") for c in (level, rolled, pitched)]
     assert keys[0] == keys[1] != keys[2]

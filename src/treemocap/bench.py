@@ -307,10 +307,7 @@ def arm_errors(pred3: np.ndarray, truth3: np.ndarray) -> np.ndarray:
     (F,) float64 ndarray
         Metres (pixels for D = 2); NaN where either is missing.
     """
-    pelvis = CONTRACT_NAMES.index("pelvis")
-    p = pred3[:, _ARM] - pred3[:, pelvis:pelvis + 1]
-    t = truth3[:, _ARM] - truth3[:, pelvis:pelvis + 1]
-    return np.linalg.norm(p - t, axis=-1).mean(-1)
+    return ev.relative_error(pred3, truth3, _ARM)
 
 
 def image_arm_errors(pred2: np.ndarray, truth2: np.ndarray, depth_m: np.ndarray, fx: float) -> np.ndarray:
@@ -948,7 +945,7 @@ def _f(v, fmt: str = ".0f") -> str:
     return format(v, fmt)
 
 
-SCENE_COLUMNS = ("scene", "source", "body / tracked", "frames", "MPJPE mm", "PA-MPJPE mm", "2D px",
+SCENE_COLUMNS = ("scene", "source", "body / tracked", "frames", "MPJPE mm", "PA-MPJPE mm", "pelvis-rel. mm", "2D px",
                  "PCK@0.5head", "lost %", "accel err mm/f²", "front/back %", "recovery frames")
 GESTURE_COLUMNS = ("scene", "from the true poses", "from the tracked poses", "matched", "missed", "extra")
 _GESTURE_ABOUT = ("The game's gesture recognizer (`treemocap gestures`) run on each scene's true poses and on "
@@ -962,11 +959,11 @@ def scene_rows(result: BenchResult) -> list[list[str]]:
     for r in result.scenes:
         m, s = r.metrics, r.scene
         rows.append([s.name, s.source, f"{s.body} / {s.tracked_body}", str(m.frames), _f(m.mpjpe_mm),
-                     _f(m.pa_mpjpe_mm), _f(m.error_2d_px, ".1f"), _f(m.pck, ".2f"), _f(100 * m.lost),
+                     _f(m.pa_mpjpe_mm), _f(m.rel_mpjpe_mm), _f(m.error_2d_px, ".1f"), _f(m.pck, ".2f"), _f(100 * m.lost),
                      _f(m.accel_mm, ".1f"), _f(100 * m.front_back_ok), _f(m.recovery_frames)])
     if result.overall is not None:
         m = result.overall
-        rows.append(["**all**", "", "", str(m.frames), _f(m.mpjpe_mm), _f(m.pa_mpjpe_mm),
+        rows.append(["**all**", "", "", str(m.frames), _f(m.mpjpe_mm), _f(m.pa_mpjpe_mm), _f(m.rel_mpjpe_mm),
                      _f(m.error_2d_px, ".1f"), _f(m.pck, ".2f"), _f(100 * m.lost), _f(m.accel_mm, ".1f"),
                      _f(100 * m.front_back_ok), ""])
     return rows

@@ -119,6 +119,7 @@ class Metrics:
     recovery_frames: float | None  # frames after the last hidden frame until error < RECOVERED_M
     relock_frames: float | None = None  # ... until error is back to the median before the loss
     accel_mm: float = float("nan")  # acceleration error, mm per frame^2 (see :func:`acceleration_error`)
+    rel_mpjpe_mm: float = float("nan")  # MPJPE of the joints relative to the pelvis (the pose, not its place)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -127,6 +128,25 @@ class Metrics:
 def per_frame_error(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """(F,) mean joint distance, metres (NaN where either is missing)."""
     return np.linalg.norm(pred - truth, axis=-1).mean(-1)
+
+
+def relative_error(pred: np.ndarray, truth: np.ndarray, joints=slice(None)) -> np.ndarray:
+    """Per-frame mean joint error with both skeletons' pelvis moved to the origin.
+
+    Parameters
+    ----------
+    pred, truth : (F, 15, D) float ndarray
+        World metres (D = 3) or pixels (D = 2), NaN rows where missing.
+    joints : index into the 15 joints, optional
+        The joints averaged over (default all; the pelvis's own error is 0).
+
+    Returns
+    -------
+    (F,) float64 ndarray
+        Metres (pixels for D = 2): the pose's error whatever the error of its place.
+    """
+    pelvis = _I["pelvis"]
+    return per_frame_error(pred[:, joints] - pred[:, pelvis:pelvis + 1], truth[:, joints] - truth[:, pelvis:pelvis + 1])
 
 
 def acceleration_error(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -182,6 +202,7 @@ def evaluate(pred3: np.ndarray, truth3: np.ndarray, *, pred2: np.ndarray | None 
     pck = (joint_err[both] <= PCK_FRACTION * head[both, None]).mean() if both.any() else float("nan")
     lost = (~has_pred[has_truth] | (err[has_truth] > LOST_M)).mean() if n else float("nan")
     fb = ((facing(pred3[both]) * facing(truth3[both])).sum(-1) > 0).mean() if both.any() else float("nan")
+    rel = relative_error(pred3, truth3)
     accel = acceleration_error(pred3, truth3)
     accel_mm = float(np.nanmean(accel) * 1e3) if np.isfinite(accel).any() else float("nan")
     rec = relock = None
@@ -195,7 +216,8 @@ def evaluate(pred3: np.ndarray, truth3: np.ndarray, *, pred2: np.ndarray | None 
     return Metrics(n, float(both.sum() / max(n, 1)), float(np.nanmean(err[both]) * 1e3) if both.any() else float("nan"),
                    float(np.mean(pa) * 1e3) if pa else float("nan"),
                    float(np.nanmedian(err[both]) * 1e3) if both.any() else float("nan"),
-                   float(e2), float(pck), float(lost), float(fb), rec, relock, accel_mm)
+                   float(e2), float(pck), float(lost), float(fb), rec, relock, accel_mm,
+                   float(np.mean(rel[both]) * 1e3) if both.any() else float("nan"))
 
 
 def _frames_until(err: np.ndarray, has_pred: np.ndarray, after: np.ndarray, last: int, level: float) -> float:
@@ -215,7 +237,8 @@ def evaluate_scene(scene, poses_jsonl: str | Path) -> Metrics:
 def metrics_line(m: Metrics) -> str:
     """One human-readable accuracy line."""
     rec = "" if m.recovery_frames is None else f", recovery {m.recovery_frames:.0f} frames"
-    return (f"MPJPE {m.mpjpe_mm:.0f} mm (PA {m.pa_mpjpe_mm:.0f} mm, median {m.median_mm:.0f} mm), "
+    return (f"MPJPE {m.mpjpe_mm:.0f} mm (PA {m.pa_mpjpe_mm:.0f} mm, pelvis-relative {m.rel_mpjpe_mm:.0f} mm, "
+            f"median {m.median_mm:.0f} mm), "
             f"2D {m.error_2d_px:.1f} px, PCK@0.5head {m.pck:.2f}, lost {100 * m.lost:.0f}% of "
             f"{m.frames} frames, front/back right {100 * m.front_back_ok:.0f}%, "
             f"acceleration error {m.accel_mm:.1f} mm/frame^2{rec}")

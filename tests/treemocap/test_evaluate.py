@@ -36,6 +36,7 @@ def test_errors_lost_and_recovery_of_a_known_sequence():
     assert m.frames == 20 and np.isclose(m.found, 17 / 20)
     assert np.isclose(m.mpjpe_mm, (5 * 120 + 2 * 300 + 2 * 110) / 17)
     assert np.isclose(m.pa_mpjpe_mm, 0.0, atol=1e-6)  # a pure shift
+    assert np.isclose(m.rel_mpjpe_mm, 0.0, atol=1e-9)  # ... which moves no joint from the pelvis
     assert np.isclose(m.lost, (3 + 2) / 20)
     assert m.recovery_frames == 5  # frame 12 is the first under 100 mm
     assert m.relock_frames == 3  # frame 10 is back to the 120 mm median before the loss
@@ -62,3 +63,14 @@ def test_acceleration_error_of_a_one_frame_jump():
     assert np.isclose(ev.evaluate(pred, truth).accel_mm, 40 / 8)
     pred[7] = np.nan  # frames 6, 7 and 8 lose their acceleration
     assert np.isclose(ev.evaluate(pred, truth).accel_mm, 30 / 5)
+
+
+def test_pelvis_relative_error_counts_the_pose_not_its_place():
+    truth = _standing(2)
+    pred = truth + [0.4, 0.0, -0.3]  # placed half a metre off
+    wrist = list(ev.CONTRACT_NAMES).index("right_wrist")
+    pred[1, wrist] += [0.0, 0.15, 0.0]  # and one wrist 150 mm up in the second frame
+    np.testing.assert_allclose(ev.relative_error(pred, truth), [0.0, 0.15 / 15], atol=1e-12)
+    np.testing.assert_allclose(ev.relative_error(pred, truth, [wrist]), [0.0, 0.15], atol=1e-12)
+    m = ev.evaluate(pred, truth)
+    assert np.isclose(m.mpjpe_mm, 500.0, rtol=0.01) and np.isclose(m.rel_mpjpe_mm, 150 / 15 / 2)

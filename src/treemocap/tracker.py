@@ -168,13 +168,21 @@ LIMB_CHANNELS: tuple[np.ndarray, ...] = tuple(
 LIMB_GAIN = 0.03
 #: A donor's part must differ from the chosen pose's by this much in some angle, radians.
 LIMB_MIN_CHANGE = math.radians(5.0)
-#: :meth:`Tracker._unseen_legs`: a leg below the picture stands straight where the root is
-#: this share of a standing subject's hip height or more above the ground.
-UNSEEN_LEGS_MIN_HIP = 0.8
-#: ... and where it has not moved over the ground faster than this over the last window (a
-#: walker's guessed legs stride, as the body's do).
-UNSEEN_LEGS_MAX_SPEED_M_S = 0.3
-UNSEEN_LEGS_WINDOW_S = 0.5
+#: A subject stands (:meth:`Tracker._standing`) where the root is this share of a standing
+#: subject's hip height or more above the ground ...
+STANDING_MIN_HIP = 0.8
+#: ... and it has not moved over the ground faster than this over the last window (a
+#: walker's legs stride, as the body's do).
+STANDING_MAX_SPEED_M_S = 0.3
+STANDING_WINDOW_S = 0.5
+#: :meth:`Tracker._upright_in_depth`: the body's segments (from the joint that turns them to
+#: their end) whose lean along the line of sight a front view of a standing subject cannot see.
+UPRIGHT_SEGMENTS: tuple[tuple[str, str], ...] = (
+    ("LowerBack", "Neck"), ("Neck", "HeadTop"), ("LeftUpLeg", "LeftLeg"), ("RightUpLeg", "RightLeg"),
+    ("LeftLeg", "LeftFoot"), ("RightLeg", "RightFoot"))
+#: A lean along the line of sight of more than this share of the segment's length (49
+#: degrees) foreshortens it in the silhouette and is kept as it is.
+UPRIGHT_MAX_LEAN = 0.75
 #: Level (0 = 80x60: coarse enough to see a limb's placement, not its outline's noise) at
 #: which limb swaps are rendered and compared.
 LIMB_LEVEL = 0
@@ -309,6 +317,10 @@ class TrackerConfig:
     initial_bias : float
         The same for the first frame of a track (people start facing the camera; the
         silhouette alone cannot tell front from back).
+    depth_lean_kept : float
+        Share of the chosen pose's lean towards or away from the camera (torso, head, thighs,
+        shins) that is reported for a standing subject (:meth:`Tracker._upright_in_depth`);
+        the rest is taken back to the standing pose's. 1 reports the tree's pose as it is.
     """
 
     distance: str = "nwxor"
@@ -326,14 +338,30 @@ class TrackerConfig:
     smooth_beta: float = 0.25
     frontal_bias: float = 3.0
     initial_bias: float = 8.0
+    depth_lean_kept: float = 0.5
 
     def __post_init__(self) -> None:
         if self.distance not in ("nwxor", "wxor", "xor"):
             raise ValueError(f"distance must be nwxor, wxor or xor, got {self.distance!r}")
         if self.dynamics not in ("occlusion", "plain"):
             raise ValueError(f"dynamics must be occlusion or plain, got {self.dynamics!r}")
+        if not 0.0 <= self.depth_lean_kept <= 1.0:
+            raise ValueError(f"depth_lean_kept must be in [0, 1], got {self.depth_lean_kept}")
         if not (self.smooth_hz >= 0.0 and self.smooth_beta >= 0.0):
             raise ValueError(f"smooth_hz and smooth_beta must be >= 0, got {self.smooth_hz}, {self.smooth_beta}")
+
+
+def _rotation_taking(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3, 3) the smallest rotation that turns direction ``a`` (3,) into direction ``b`` (3,)."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s, c = float(np.linalg.norm(axis)), float(a @ b)
+    if s < 1e-12:
+        return np.eye(3)
+    k = axis / s
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
 def _grid(r: int) -> np.ndarray:
@@ -472,6 +500,7 @@ class Tracker:
         self._body = get_body(tree.body_id)
         rest, rest_rot = forward_kinematics(self._body.skeleton, neutral_pose()[None])
         self._rest_rotations = rest_rot[0]  # (30, 3, 3) the standing pose's, facing +z
+        self._rest_positions = rest[0]  # (30, 3) its joints, metres
         head_m = rest[0, INDEX["HeadTop"], 1] - rest[0, INDEX["Neck"], 1]
         self._head_rows = int(math.ceil(head_m * self.cam.fy / self._z0))  # canonical rows of head and neck
         self._grids = [_grid(r) for r in config.offset_radius]  # offsets searched per level
@@ -1046,11 +1075,19 @@ class Tracker:
             pose, joints = self.tree.poses[pose_i].astype(np.float64), self.tree.joints[pose_i].astype(np.float64)
         if below is not None:
             pose, joints = self._unseen_legs(pose, joints, off, int(np.argmax(below[:, 0])), scale)
-        self._fill(res, pose_i, pose, joints, G if refined is None else refined[0], scale, off)
-        if self._choose_facing(res):
+        ground = G if refined is None else refined[0]
+        self._fill(res, pose_i, pose, joints, ground, scale, off)
+        # front or back is told from the pose the silhouette chose, before it is stood upright
+        twin = self._choose_facing(res)
+        upright = self._upright_in_depth(pose, joints, off, scale)
+        if upright is not None:
+            self._fill(res, pose_i, *upright, ground, scale, off)
+            if twin:
+                self._take_twin(res)
+        if twin:
             n = self._plane_normal(res.root)
             self._contact_offset = self._contact_offset - 2.0 * (self._contact_offset @ n) * n
-        self._walk = [w for w in self._walk if w[0] > self._clock - UNSEEN_LEGS_WINDOW_S] \
+        self._walk = [w for w in self._walk if w[0] > self._clock - STANDING_WINDOW_S] \
             + [(self._clock, float(res.root[0]), float(res.root[2]))]
         res.node = node
         res.distance = d_best
@@ -1068,15 +1105,14 @@ class Tracker:
         bottom edge, where every pose's legs cost nothing: a leg whose knee lies there was
         the chosen pose's guess, bent or striding as its mocap frame was (a subject before a
         close webcam, 1.3 m away: the knees 7-21 cm off). Where the root stands at
-        :data:`UNSEEN_LEGS_MIN_HIP` of a standing subject's hip height or more, such a leg
+        :data:`STANDING_MIN_HIP` of a standing subject's hip height or more, such a leg
         is reported as the standing pose's (:func:`treemocap.body.neutral_pose`), vertical
         in the world at the body's heading; a lower root (sitting, crouching) or one on the
         move (:meth:`_walking`) keeps the guess.
         """
         uv = self._canonical_cam.project(joints) + np.asarray(off, float)
         unseen = [side for side in ("left", "right") if uv[CONTRACT_NAMES.index(f"{side}_knee"), 1] > cut]
-        hip = scale * pose[1] + self._offset_m(off, scale)[1]
-        if not unseen or hip < UNSEEN_LEGS_MIN_HIP * scale * self._body.root_height_m or self._walking():
+        if not unseen or not self._standing(pose, off, scale):
             return pose, joints
         from .mocap import heading
 
@@ -1093,13 +1129,74 @@ class Tracker:
             out[angle_slice(up)] = matrix_to_euler_zyx(rot[PARENTS[i]].T @ turn @ self._rest_rotations[i])
         return out, contract_joints(forward_kinematics(self._body.skeleton, out[None])[0])[0]
 
+    def _upright_in_depth(self, pose: np.ndarray, joints: np.ndarray, off: np.ndarray, scale: float
+                          ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Canonical ``pose`` (78,) / ``joints`` (15, 3) with its lean along the line of sight
+        taken part of the way back to the standing pose's (None: the subject does not stand,
+        or no segment was turned).
+
+        A silhouette shows how far a segment leans sideways but not how far towards or away
+        from the camera while it leans little (a 15-degree lean shortens it by 3%), so that
+        lean is the tree pose's guess, and the database's poses lean forward far more than
+        people do (its distinct poses are mostly of sports and climbing: the head 12 cm
+        before the pelvis and the knees 17 cm at the median, against 3 cm behind and 5 cm
+        before when standing), so a subject standing before the camera was reported leaning
+        and with bent knees. For a standing subject (:meth:`_standing`) each of
+        :data:`UPRIGHT_SEGMENTS` (torso, head, thighs, shins) keeps its direction across the
+        picture and its length, and its lean along the horizontal line of sight from the
+        camera, beyond the standing pose's at the body's heading, is cut to
+        ``config.depth_lean_kept`` of it. A lean over :data:`UPRIGHT_MAX_LEAN` of the
+        segment's length shows in the silhouette and is kept. Each segment's lean is its own
+        in the tree pose (a head that leans with the torso is not cut twice).
+        """
+        keep = self.config.depth_lean_kept
+        if keep >= 1.0 or not self._standing(pose, off, scale):
+            return None
+        from .mocap import heading
+
+        skeleton = self._body.skeleton
+        turn = _turn_about_y(float(heading(pose[None])[0]))
+        up = np.array([0.0, 1.0, 0.0])
+        given, _ = forward_kinematics(skeleton, pose)
+        sight = self._canonical_cam.center - pose[:3]
+        d = np.array([sight[0], 0.0, sight[2]]) / math.hypot(sight[0], sight[2])  # towards the camera
+        out = pose.copy()
+        changed = False
+        for a, b in UPRIGHT_SEGMENTS:
+            ia, ib = INDEX[a], INDEX[b]
+            standing = float(turn @ (self._rest_positions[ib] - self._rest_positions[ia]) @ d)
+            seg = given[ib] - given[ia]  # as the tree pose has it
+            lean = float(seg @ d) - standing
+            length = float(np.linalg.norm(seg))
+            if abs(lean) > UPRIGHT_MAX_LEAN * length:
+                continue
+            across = float(seg @ np.cross(up, d))
+            depth = standing + keep * lean
+            vertical2 = length ** 2 - across ** 2 - depth ** 2
+            if vertical2 <= 0.0:
+                continue
+            pos, rot = forward_kinematics(skeleton, out)  # the segments above it already turned
+            v = pos[ib] - pos[ia]
+            new = across * np.cross(up, d) + depth * d + math.copysign(math.sqrt(vertical2), seg[1]) * up
+            out[angle_slice(a)] = matrix_to_euler_zyx(rot[PARENTS[ia]].T @ _rotation_taking(v, new) @ rot[ia])
+            changed = True
+        if not changed:
+            return None
+        return out, contract_joints(forward_kinematics(skeleton, out[None])[0])[0]
+
+    def _standing(self, pose: np.ndarray, off: np.ndarray, scale: float) -> bool:
+        """Whether canonical ``pose`` at image offset ``off`` stands: its root at
+        :data:`STANDING_MIN_HIP` of a standing subject's hip height or more, not walking."""
+        hip = scale * pose[1] + self._offset_m(off, scale)[1]
+        return hip >= STANDING_MIN_HIP * scale * self._body.root_height_m and not self._walking()
+
     def _walking(self) -> bool:
-        """Whether the root moved faster than :data:`UNSEEN_LEGS_MAX_SPEED_M_S` over the last
-        :data:`UNSEEN_LEGS_WINDOW_S` (walking: the guessed legs stride, as the body's do)."""
-        if len(self._walk) < 2 or self._walk[-1][0] - self._walk[0][0] < 0.5 * UNSEEN_LEGS_WINDOW_S:
+        """Whether the root moved faster than :data:`STANDING_MAX_SPEED_M_S` over the last
+        :data:`STANDING_WINDOW_S` (walking: the guessed legs stride, as the body's do)."""
+        if len(self._walk) < 2 or self._walk[-1][0] - self._walk[0][0] < 0.5 * STANDING_WINDOW_S:
             return False
         (t0, x0, z0), (t1, x1, z1) = self._walk[0], self._walk[-1]
-        return math.hypot(x1 - x0, z1 - z0) > UNSEEN_LEGS_MAX_SPEED_M_S * (t1 - t0)
+        return math.hypot(x1 - x0, z1 - z0) > STANDING_MAX_SPEED_M_S * (t1 - t0)
 
     def _offset_m(self, off: np.ndarray, scale: float) -> np.ndarray:
         """(3,) world metres the canonical image offset ``off`` (dx, dy) px moves the subject by, at its depth."""
@@ -1325,10 +1422,7 @@ class Tracker:
         twin = (_angle(yaw_twin - yaw) > FACING_SPLIT
                 and _angle(yaw_twin - predicted) + FACING_MARGIN < _angle(yaw - predicted))
         if twin:
-            res.joints_3d, res.pose = joints, pose
-            res.joints_2d = self.camera.project(joints)
-            hidden = np.isin(CONTRACT_NAMES, res.occluded)[MIRROR_CONTRACT]
-            res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
+            self._take_twin(res)
             yaw = yaw_twin
         if self._facing is None:
             self._facing, self._turn = yaw, 0.0
@@ -1339,6 +1433,13 @@ class Tracker:
             self._turn = float((1.0 - TURN_GAIN) * self._turn + TURN_GAIN * rate)
         self._heading = float(wrap_angles(self._facing - self._yaw_to_camera(res.root)))
         return twin
+
+    def _take_twin(self, res: FrameResult) -> None:
+        """Report the :func:`view_twin` of ``res``'s estimate instead of it."""
+        res.joints_3d, res.pose = view_twin(res.joints_3d, res.pose, self._plane_normal(res.root))
+        res.joints_2d = self.camera.project(res.joints_3d)
+        hidden = np.isin(CONTRACT_NAMES, res.occluded)[MIRROR_CONTRACT]
+        res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
 
     def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
         """Rotation about +y (3, 3) and angle turning the canonical view into the view from ``ground``."""

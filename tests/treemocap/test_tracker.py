@@ -13,6 +13,11 @@ from treemocap.tracker import (GIRTH_FRAMES, MAX_FIT_DISTANCE, RELOCK_FRAMES, SH
                                standing_silhouette)
 
 
+#: For :func:`_sequence`'s clips, which are in the small tree: the tree holds their leans
+#: towards the camera, which standing them upright (for poses the tree lacks) only cuts.
+IN_TREE = TrackerConfig(depth_lean_kept=1.0)
+
+
 def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0.2), clip="05_04"):
     """Silhouettes of a clip of the small tree (05_04: a dance) at frames between its samples, moved on the ground."""
     p, sk, _ = load_clip(shared_mocap / "bvh" / clip[:2] / f"{clip}.bvh")
@@ -28,7 +33,7 @@ def _sequence(shared_mocap, body, frames=slice(3, 3 + 6 * 40, 6), shift=(0.3, -0
 def test_tracks_a_short_sequence(small_tree, shared_mocap):
     body = get_body("M04")
     cam, masks, truth, poses = _sequence(shared_mocap, body)
-    tr = Tracker(small_tree, cam)
+    tr = Tracker(small_tree, cam, IN_TREE)
     errs, roots = [], []
     for i, m in enumerate(masks):
         r = tr.process_mask(m, i, i / 30)
@@ -44,7 +49,7 @@ def test_recovers_after_the_person_is_hidden(small_tree, shared_mocap):
     cam, masks, truth, _ = _sequence(shared_mocap, body)
     masks = masks.copy()
     masks[10:20] = False
-    tr = Tracker(small_tree, cam)
+    tr = Tracker(small_tree, cam, IN_TREE)
     err = []
     for i, m in enumerate(masks):
         r = tr.process_mask(m, i, i / 30)
@@ -60,7 +65,7 @@ def test_a_silhouette_no_pose_fits_is_no_person_and_the_track_goes_on(small_tree
     masks = masks.copy()
     masks[10:13] = True  # the whole picture foreground: a light switched on, a moved camera
     masks[13, 20:220, 10:310] = True
-    tr = Tracker(small_tree, cam)
+    tr = Tracker(small_tree, cam, IN_TREE)
     res = [tr.process_mask(m, i, i / 30) for i, m in enumerate(masks)]
     assert all(r.unfit and r.joints_3d is None and r.distance > MAX_FIT_DISTANCE for r in res[10:14])
     assert not any(r.unfit for r in res[:10] + res[14:])
@@ -607,7 +612,7 @@ def test_unsure_trousers_are_not_taken_for_background(small_tree, shared_mocap):
         cut[i, band] = False
 
     def error(with_unsure: bool) -> float:
-        tr = Tracker(small_tree, cam)
+        tr = Tracker(small_tree, cam, IN_TREE)
         out = []
         for i, m in enumerate(cut):
             r = tr.process_mask(m, i, i / 30, unsure[i] if with_unsure else None)
@@ -1082,3 +1087,101 @@ def test_a_rolled_camera_tracks_as_the_level_one(small_tree, shared_mocap, roll)
     err, px = _track_errors(small_tree, cam, render_silhouettes(body, poses, cam.scaled(320, 240)), truth)
     assert err.mean() < level_err.mean() + 0.01, (err.mean(), level_err.mean())
     assert px.max() < 1e-6  # reported in the rolled camera's own pixels
+
+
+def _turned(body, pose: np.ndarray, joint: str, rotvec) -> np.ndarray:
+    """``pose`` with ``joint``'s part turned in the world by rotation vector ``rotvec`` (radians)."""
+    from scipy.spatial.transform import Rotation
+
+    from treemocap.skeleton import INDEX, PARENTS, angle_slice, matrix_to_euler_zyx
+
+    _, rot = forward_kinematics(body.skeleton, pose)
+    i = INDEX[joint]
+    out = pose.copy()
+    out[angle_slice(joint)] = matrix_to_euler_zyx(rot[PARENTS[i]].T @ Rotation.from_rotvec(rotvec).as_matrix() @ rot[i])
+    return out
+
+
+def test_a_standing_subjects_lean_along_the_line_of_sight_is_cut(small_tree):
+    """Torso, thigh and shin leaning towards the camera, which a front view cannot see: each
+    segment keeps its length and its direction across the picture, and its lean along the
+    line of sight beyond the standing pose's is cut to ``depth_lean_kept``; a lean the
+    silhouette foreshortens, a walker's and a crouching subject's are kept."""
+    from treemocap.body import neutral_pose
+    from treemocap.mocap import set_heading
+    from treemocap.skeleton import INDEX
+    from treemocap.tracker import UPRIGHT_MAX_LEAN
+
+    body = get_body("M04")
+    tr = Tracker(small_tree, default_camera())
+    standing = neutral_pose(root_height_m=body.root_height_m, arm_down_deg=70.0)
+    standing = set_heading(standing[None], small_tree.facing_yaw)[0]
+    standing[[0, 2]] = small_tree.anchor[[0, 2]]
+    centre = tr._canonical_cam.center
+    sight = centre - standing[:3]
+    d = np.array([sight[0], 0.0, sight[2]]) / np.hypot(sight[0], sight[2])  # towards the camera
+    across = np.cross([0.0, 1.0, 0.0], d)
+    pose = _turned(body, standing, "LowerBack", -0.35 * across)  # the torso 20 degrees towards the camera
+    pose = _turned(body, pose, "LeftUpLeg", 0.3 * across + 0.15 * d)  # the thigh forward and out to the side
+    pose = _turned(body, pose, "LeftLeg", -0.6 * across)  # the shin back: a bent knee
+
+    def segments(p):
+        pos, _ = forward_kinematics(body.skeleton, p)
+        return {s: pos[INDEX[b]] - pos[INDEX[a]] for s, (a, b) in
+                {"torso": ("LowerBack", "Neck"), "thigh": ("LeftUpLeg", "LeftLeg"), "shin": ("LeftLeg", "LeftFoot")}.items()}
+
+    ref, given = segments(standing), segments(pose)
+    joints = contract_joints(forward_kinematics(body.skeleton, pose)[0])
+    out, out_joints = tr._upright_in_depth(pose, joints, np.zeros(2), 1.0)
+    got = segments(out)
+    assert tr.config.depth_lean_kept == 0.5
+    for s in ("torso", "thigh", "shin"):
+        lean = (given[s] - ref[s]) @ d
+        assert abs(lean) > 0.05  # leaning 5 cm or more along the line of sight ...
+        np.testing.assert_allclose((got[s] - ref[s]) @ d, 0.5 * lean, atol=0.003)  # ... half of it kept
+        np.testing.assert_allclose(got[s] @ across, given[s] @ across, atol=1e-9)
+        np.testing.assert_allclose(np.linalg.norm(got[s]), np.linalg.norm(given[s]))
+    np.testing.assert_allclose(out_joints, contract_joints(forward_kinematics(body.skeleton, out)[0]))
+    np.testing.assert_array_equal(out[:6], pose[:6])  # the root stays
+    same, _ = tr._upright_in_depth(standing, contract_joints(forward_kinematics(body.skeleton, standing)[0]),
+                                   np.zeros(2), 1.0)
+    np.testing.assert_allclose(same, standing, atol=1e-9)  # a standing pose has no lean to cut
+
+    # a thigh raised towards the camera foreshortens in the silhouette: kept
+    kick = _turned(body, standing, "LeftUpLeg", 1.1 * across)
+    assert abs((segments(kick)["thigh"] - ref["thigh"]) @ d) > UPRIGHT_MAX_LEAN * np.linalg.norm(ref["thigh"])
+    kept, _ = tr._upright_in_depth(kick, contract_joints(forward_kinematics(body.skeleton, kick)[0]), np.zeros(2), 1.0)
+    for s in ("thigh", "shin"):
+        np.testing.assert_allclose(segments(kept)[s], segments(kick)[s], atol=1e-9)
+    # a crouching subject's and a walker's (0.4 m in the last 0.5 s) poses stay as they are
+    low = np.concatenate([pose[:1], [0.6 * pose[1]], pose[2:]])
+    assert tr._upright_in_depth(low, contract_joints(forward_kinematics(body.skeleton, low)[0]), np.zeros(2), 1.0) is None
+    tr._walk = [(0.0, 0.0, 0.0), (0.5, 0.4, 0.0)]
+    assert tr._upright_in_depth(pose, joints, np.zeros(2), 1.0) is None
+    # depth_lean_kept = 1 reports the tree's pose
+    assert Tracker(small_tree, default_camera(), IN_TREE)._upright_in_depth(pose, joints, np.zeros(2), 1.0) is None
+
+
+def test_a_subject_standing_upright_is_not_reported_leaning_like_the_trees_poses(small_tree):
+    """The small tree's poses (dances) lean; a subject standing upright, whose lean a front
+    view does not show, is reported nearer upright: the pose's error against the pelvis
+    (and along the line of sight) well under the tree's guess (51 against 77 mm when written)."""
+    from treemocap.evaluate import relative_error
+    from treemocap.motions import scripted
+
+    body = get_body("M04")
+    poses = scripted("idle", body.skeleton, fps=10.0)
+    poses[:, [0, 2]] += (0.2, -0.3)
+    cam = default_camera()
+    masks = render_silhouettes(body, poses, cam.scaled(320, 240))
+    truth = contract_joints(forward_kinematics(body.skeleton, poses)[0])
+
+    def errors(config):
+        tr = Tracker(small_tree, cam, config)
+        est = np.array([tr.process_mask(m, i, i / 10).joints_3d for i, m in enumerate(masks)])
+        depth = (est - est[:, :1]) - (truth - truth[:, :1])
+        return relative_error(est, truth).mean(), np.abs(depth[..., 2]).mean()
+
+    (rel, depth), (rel_tree, depth_tree) = errors(TrackerConfig()), errors(IN_TREE)
+    assert rel < 0.8 * rel_tree, (rel, rel_tree)
+    assert depth < 0.8 * depth_tree, (depth, depth_tree)

@@ -351,6 +351,15 @@ class TrackerConfig:
             raise ValueError(f"smooth_hz and smooth_beta must be >= 0, got {self.smooth_hz}, {self.smooth_beta}")
 
 
+def _descendants(joint: int) -> np.ndarray:
+    """(30,) bool: ``joint`` and the joints below it in the skeleton."""
+    out = np.zeros(len(PARENTS), bool)
+    out[joint] = True
+    for j in range(joint + 1, len(PARENTS)):  # parents come before their children
+        out[j] = PARENTS[j] >= 0 and out[PARENTS[j]]
+    return out
+
+
 def _rotation_taking(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(3, 3) the smallest rotation that turns direction ``a`` (3,) into direction ``b`` (3,)."""
     a = a / np.linalg.norm(a)
@@ -501,6 +510,8 @@ class Tracker:
         rest, rest_rot = forward_kinematics(self._body.skeleton, neutral_pose()[None])
         self._rest_rotations = rest_rot[0]  # (30, 3, 3) the standing pose's, facing +z
         self._rest_positions = rest[0]  # (30, 3) its joints, metres
+        # (30,) bool per segment of UPRIGHT_SEGMENTS: the joints its turning joint moves
+        self._upright_below = [_descendants(INDEX[a]) for a, _ in UPRIGHT_SEGMENTS]
         head_m = rest[0, INDEX["HeadTop"], 1] - rest[0, INDEX["Neck"], 1]
         self._head_rows = int(math.ceil(head_m * self.cam.fy / self._z0))  # canonical rows of head and neck
         self._grids = [_grid(r) for r in config.offset_radius]  # offsets searched per level
@@ -1081,7 +1092,7 @@ class Tracker:
         twin = self._choose_facing(res)
         upright = self._upright_in_depth(pose, joints, off, scale)
         if upright is not None:
-            self._fill(res, pose_i, *upright, ground, scale, off)
+            self._place(res, *upright, ground, scale, off)
             if twin:
                 self._take_twin(res)
         if twin:
@@ -1154,15 +1165,16 @@ class Tracker:
             return None
         from .mocap import heading
 
-        skeleton = self._body.skeleton
         turn = _turn_about_y(float(heading(pose[None])[0]))
         up = np.array([0.0, 1.0, 0.0])
-        given, _ = forward_kinematics(skeleton, pose)
+        given, rot = forward_kinematics(self._body.skeleton, pose)
+        pos = given.copy()  # as the segments above are turned
         sight = self._canonical_cam.center - pose[:3]
         d = np.array([sight[0], 0.0, sight[2]]) / math.hypot(sight[0], sight[2])  # towards the camera
+        across_dir = np.cross(up, d)
         out = pose.copy()
         changed = False
-        for a, b in UPRIGHT_SEGMENTS:
+        for (a, b), below in zip(UPRIGHT_SEGMENTS, self._upright_below):
             ia, ib = INDEX[a], INDEX[b]
             standing = float(turn @ (self._rest_positions[ib] - self._rest_positions[ia]) @ d)
             seg = given[ib] - given[ia]  # as the tree pose has it
@@ -1170,19 +1182,21 @@ class Tracker:
             length = float(np.linalg.norm(seg))
             if abs(lean) > UPRIGHT_MAX_LEAN * length:
                 continue
-            across = float(seg @ np.cross(up, d))
+            across = float(seg @ across_dir)
             depth = standing + keep * lean
             vertical2 = length ** 2 - across ** 2 - depth ** 2
             if vertical2 <= 0.0:
                 continue
-            pos, rot = forward_kinematics(skeleton, out)  # the segments above it already turned
-            v = pos[ib] - pos[ia]
-            new = across * np.cross(up, d) + depth * d + math.copysign(math.sqrt(vertical2), seg[1]) * up
-            out[angle_slice(a)] = matrix_to_euler_zyx(rot[PARENTS[ia]].T @ _rotation_taking(v, new) @ rot[ia])
+            new = across * across_dir + depth * d + math.copysign(math.sqrt(vertical2), seg[1]) * up
+            turned = _rotation_taking(pos[ib] - pos[ia], new)
+            out[angle_slice(a)] = matrix_to_euler_zyx(rot[PARENTS[ia]].T @ turned @ rot[ia])
+            # the part below the joint turns with it
+            rot[below] = turned @ rot[below]
+            pos[below] = pos[ia] + (pos[below] - pos[ia]) @ turned.T
             changed = True
         if not changed:
             return None
-        return out, contract_joints(forward_kinematics(skeleton, out[None])[0])[0]
+        return out, contract_joints(pos)
 
     def _standing(self, pose: np.ndarray, off: np.ndarray, scale: float) -> bool:
         """Whether canonical ``pose`` at image offset ``off`` stands: its root at
@@ -1423,6 +1437,8 @@ class Tracker:
                 and _angle(yaw_twin - predicted) + FACING_MARGIN < _angle(yaw - predicted))
         if twin:
             self._take_twin(res)
+            hidden = np.isin(CONTRACT_NAMES, res.occluded)[MIRROR_CONTRACT]
+            res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
             yaw = yaw_twin
         if self._facing is None:
             self._facing, self._turn = yaw, 0.0
@@ -1435,11 +1451,9 @@ class Tracker:
         return twin
 
     def _take_twin(self, res: FrameResult) -> None:
-        """Report the :func:`view_twin` of ``res``'s estimate instead of it."""
+        """Set ``res``'s joints and pose to their :func:`view_twin`'s."""
         res.joints_3d, res.pose = view_twin(res.joints_3d, res.pose, self._plane_normal(res.root))
         res.joints_2d = self.camera.project(res.joints_3d)
-        hidden = np.isin(CONTRACT_NAMES, res.occluded)[MIRROR_CONTRACT]
-        res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
 
     def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
         """Rotation about +y (3, 3) and angle turning the canonical view into the view from ``ground``."""
@@ -1448,16 +1462,26 @@ class Tracker:
 
     def _fill(self, res: FrameResult, pose_i: int, pose: np.ndarray, joints: np.ndarray, G: np.ndarray,
               scale: float, off: np.ndarray) -> None:
-        """Place the canonical ``pose`` / ``joints`` (tree pose ``pose_i``, maybe refined) in the world."""
+        """Place the canonical ``pose`` / ``joints`` (tree pose ``pose_i``, maybe refined) in the
+        world (:meth:`_place`) and take the parts its silhouette does not show."""
+        self._place(res, pose, joints, G, scale, off)
+        res.scale = scale
+        bits = int(self.tree.occluded[pose_i])
+        self._occluded_bits = self._unseen_bits(pose)
+        hidden, _ = occluded_mask(bits)
+        res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
+
+    def _place(self, res: FrameResult, pose: np.ndarray, joints: np.ndarray, G: np.ndarray,
+               scale: float, off: np.ndarray) -> None:
+        """Set ``res``'s joints, pose and root: canonical ``pose`` / ``joints`` placed in the
+        world at ground point ``G``, image offset ``off`` and size ``scale``."""
         from .mocap import heading, set_heading
 
-        tree = self.tree
         anchor = self._anchor
         dw = self._offset_m(off, scale)
         root_ground = G + np.array([dw[0], 0.0, dw[2]])
         lift = np.array([0.0, dw[1], 0.0])
         rot, dyaw = self._view_rotation(root_ground)
-        canonical = pose
         joints = scale * ((joints - anchor) @ rot.T) + root_ground + lift
         pose = set_heading(pose[None], heading(pose[None]) + dyaw)[0]
         pose[:3] = scale * ((pose[:3] - anchor) @ rot.T) + root_ground + lift
@@ -1465,11 +1489,6 @@ class Tracker:
         res.joints_2d = self.camera.project(joints)
         res.root = pose[:3].copy()
         res.pose = pose
-        res.scale = scale
-        bits = int(tree.occluded[pose_i])
-        self._occluded_bits = self._unseen_bits(canonical)
-        hidden, _ = occluded_mask(bits)
-        res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
 
 
 class PoseSmoother:
@@ -2032,12 +2051,7 @@ def contact_by_heading(body, cam: Camera, n: int = CONTACT_HEADINGS) -> np.ndarr
 
 def _moves_with(body, joint: str) -> np.ndarray:
     """(T,) bool: the triangles of ``body`` that move with ``joint``'s angles."""
-    moves = np.zeros(len(PARENTS), bool)
-    moves[INDEX[joint]] = True
-    for j in range(len(PARENTS)):  # parents come before children
-        if PARENTS[j] >= 0 and moves[PARENTS[j]]:
-            moves[j] = True
-    return moves[body.vertex_joint[body.triangles]].any(axis=1)
+    return _descendants(INDEX[joint])[body.vertex_joint[body.triangles]].any(axis=1)
 
 
 def _group_bits(groups: list[np.ndarray]) -> np.ndarray:

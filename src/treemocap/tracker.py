@@ -30,6 +30,7 @@ from typing import Callable
 import cv2
 import numba
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .body import PARTS, get_body, neutral_pose
 from .camera import DEFAULT_HEIGHT_M, Camera, CameraFit, LevelView, fit_camera, placed, top_heights
@@ -358,19 +359,6 @@ def _descendants(joint: int) -> np.ndarray:
     for j in range(joint + 1, len(PARENTS)):  # parents come before their children
         out[j] = PARENTS[j] >= 0 and out[PARENTS[j]]
     return out
-
-
-def _rotation_taking(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(3, 3) the smallest rotation that turns direction ``a`` (3,) into direction ``b`` (3,)."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    s, c = float(np.linalg.norm(axis)), float(a @ b)
-    if s < 1e-12:
-        return np.eye(3)
-    k = axis / s
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
 def _grid(r: int) -> np.ndarray:
@@ -1188,7 +1176,7 @@ class Tracker:
             if vertical2 <= 0.0:
                 continue
             new = across * across_dir + depth * d + math.copysign(math.sqrt(vertical2), seg[1]) * up
-            turned = _rotation_taking(pos[ib] - pos[ia], new)
+            turned = Rotation.align_vectors(new[None], (pos[ib] - pos[ia])[None])[0].as_matrix()
             out[angle_slice(a)] = matrix_to_euler_zyx(rot[PARENTS[ia]].T @ turned @ rot[ia])
             # the part below the joint turns with it
             rot[below] = turned @ rot[below]

@@ -1424,7 +1424,8 @@ class Tracker:
         twin = (_angle(yaw_twin - yaw) > FACING_SPLIT
                 and _angle(yaw_twin - predicted) + FACING_MARGIN < _angle(yaw - predicted))
         if twin:
-            self._take_twin(res)
+            res.joints_3d, res.pose = joints, pose
+            res.joints_2d = self.camera.project(joints)
             hidden = np.isin(CONTRACT_NAMES, res.occluded)[MIRROR_CONTRACT]
             res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
             yaw = yaw_twin
@@ -1439,7 +1440,8 @@ class Tracker:
         return twin
 
     def _take_twin(self, res: FrameResult) -> None:
-        """Set ``res``'s joints and pose to their :func:`view_twin`'s."""
+        """Set ``res``'s joints and pose to their :func:`view_twin`'s (as :meth:`_choose_facing`
+        does with the twin it has at hand)."""
         res.joints_3d, res.pose = view_twin(res.joints_3d, res.pose, self._plane_normal(res.root))
         res.joints_2d = self.camera.project(res.joints_3d)
 

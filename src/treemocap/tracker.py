@@ -223,10 +223,11 @@ _SHOULDERS = [CONTRACT_NAMES.index("left_shoulder"), CONTRACT_NAMES.index("right
 SIZE_FACTORS = np.array([0.86, 0.93, 1.0, 1.07, 1.15])
 SIZE_NODES = 16
 SIZE_OFFSET_RADIUS = 2
-#: A fresh track's reading from a top that is no head, taken for a raised hand, stands only
-#: within this factor of the size's over every depth (a subject bent over a ball 1.3 m
-#: before a webcam read 6.8 m away).
-FRESH_TOP_AGREEMENT = 1.5
+#: A reading from a top that may be no head (:meth:`Tracker._doubtful_top`) stands only
+#: within this factor of the size's (a subject bent over a ball 1.3 m before a webcam read
+#: 6.8 m away on a fresh track; one entering at the picture's side 2 m away read 3.6 m from
+#: a shoulder).
+TOP_SIZE_AGREEMENT = 1.5
 #: Depth from size on a fresh track: camera depths tried, metres (a person stands 1 to 8 m
 #: from a webcam), against the top-level poses turned at most FRESH_YAW from the camera.
 FRESH_DEPTHS_M = np.geomspace(MIN_DEPTH_M, 8.0, 12)
@@ -555,12 +556,11 @@ class Tracker:
             # to range on (out of it too, a raised hand, or level with the camera): the
             # silhouette's size tells
             from_top = self._size_depth(mask, u_med, self._depth)
-        elif self._hand_top and from_top is not None and not self._level.at_side(mask):
-            # a fresh track ranging on a top that is no head as on a hand raised at a height
-            # assumed: the size, searched over every depth, must not say otherwise (a body
-            # cut by the picture's side has no size to tell)
-            size = self._size_depth(mask, u_med)
-            if size is not None and abs(math.log(from_top / size)) > math.log(FRESH_TOP_AGREEMENT):
+        elif from_feet is None and from_top is not None and self._doubtful_top(mask, rows[0]):
+            # the top may be no head: the size (searched over every depth on a fresh track,
+            # around the held one after) must not say otherwise
+            size = self._size_depth(mask, u_med, self._depth)
+            if size is not None and abs(math.log(from_top / size)) > math.log(TOP_SIZE_AGREEMENT):
                 from_top, sized = size, True
         depth = fuse_depths(from_feet, from_top)
         self._reading = depth if depth is not None and MIN_DEPTH_M < depth < 50 else None
@@ -657,6 +657,19 @@ class Tracker:
             self._lost_frames = self._lost_frames + 1 if near else 1
             self._lost_row, self._lost_at = self._cut_row, self._frame
         return from_feet, from_top
+
+    def _doubtful_top(self, mask: np.ndarray, top_row: int) -> bool:
+        """Whether the top that level ``mask`` was ranged on may be no head: on a fresh track,
+        a top taken for a raised hand over a body the picture shows across (cut by its side,
+        the body has no size to tell); later, a top whose first ``HEAD_DEPTH_M`` runs into
+        the picture's side (a shoulder of a subject entering close, the head beyond it)."""
+        if not self._level.at_side(mask):
+            return self._hand_top
+        if self._depth is None:
+            return False
+        top = mask.copy()
+        top[top_row + max(1, int(round(HEAD_DEPTH_M * self.cam.fx / self._depth))):] = False
+        return self._level.at_side(top)
 
     def _held_depth(self, reading: float | None, sized: bool) -> float | None:
         """The subject's camera depth, metres, after this frame's ``reading`` (None: keep the held one).

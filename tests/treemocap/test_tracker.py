@@ -1041,15 +1041,15 @@ def test_legs_below_the_picture_stand_straight_when_the_subject_stands(small_tre
 def test_a_fresh_tracks_top_reading_must_agree_with_the_size(small_tree, monkeypatch):
     """With the feet below the picture, a fresh track whose silhouette's top is no head ranges
     on it as on a hand raised at an assumed height; where the size, searched over every
-    depth, says otherwise by more than FRESH_TOP_AGREEMENT, the size's depth is taken (a
+    depth, says otherwise by more than TOP_SIZE_AGREEMENT, the size's depth is taken (a
     subject bent over a ball 1.3 m before a webcam read 6.8 m away). A head's reading stands."""
-    from treemocap.tracker import FRESH_TOP_AGREEMENT
+    from treemocap.tracker import TOP_SIZE_AGREEMENT
 
     tr = Tracker(small_tree, default_camera())
     mask = np.zeros((240, 320), bool)
     mask[60:, 140:180] = True  # runs off the bottom edge: no feet
     size = 1.4
-    near = size * FRESH_TOP_AGREEMENT * 0.95
+    near = size * TOP_SIZE_AGREEMENT * 0.95
     monkeypatch.setattr(tr, "_size_depth", lambda m, u, depth=None: size)
 
     def readings(top, hand):
@@ -1063,6 +1063,31 @@ def test_a_fresh_tracks_top_reading_must_agree_with_the_size(small_tree, monkeyp
         tr._depth = None
         tr.ground_position(mask)
         assert tr._reading == pytest.approx(want)
+
+
+def test_a_top_that_runs_into_the_pictures_side_must_agree_with_the_size(small_tree, monkeypatch):
+    """A subject entering close at the picture's side, the feet below it: the silhouette's top
+    running into the side may be a shoulder, the head beyond it, and its reading stands only
+    within TOP_SIZE_AGREEMENT of the size's (taken around the held depth; 2 m away, a
+    shoulder read 3.6 m). A top clear of the side stands, and so does a near one."""
+    from treemocap.tracker import TOP_SIZE_AGREEMENT
+
+    tr = Tracker(small_tree, default_camera())
+    size = 2.0
+    monkeypatch.setattr(tr, "_size_depth", lambda m, u, depth=None: size)
+    monkeypatch.setattr(tr, "_feet_and_top", lambda m, row, foot, u: (None, 3.6))
+    sliver = np.zeros((240, 320), bool)
+    sliver[80:, 290:] = True  # a shoulder and an arm at the right edge, running off the bottom
+    head = sliver.copy()
+    head[45:80, 296:312] = True  # the head in the picture, clear of its side
+    for mask, want in ((sliver, size), (head, 3.6)):
+        tr._depth = 2.0
+        tr.ground_position(mask)
+        assert tr._reading == pytest.approx(want)
+    monkeypatch.setattr(tr, "_feet_and_top", lambda m, row, foot, u: (None, size * TOP_SIZE_AGREEMENT * 0.95))
+    tr._depth = 2.0
+    tr.ground_position(sliver)
+    assert tr._reading == pytest.approx(size * TOP_SIZE_AGREEMENT * 0.95)
 
 
 def _track_errors(tree, cam, masks, truth):

@@ -298,6 +298,11 @@ def track(
     refine: Optional[int] = typer.Option(None, "--refine", min=0,
                                          help="Nodes per level lending limbs to the chosen pose (default 12; "
                                               "0: the tree's pose only, faster)."),
+    lean: Optional[float] = typer.Option(None, "--lean", min=0.0, max=1.0,
+                                         help="Share of a standing subject's lean towards or away from the "
+                                              "camera that is reported, which a front view cannot see (default "
+                                              "0.5; 1: the tree pose's, for people who lean, as in sport or "
+                                              "dance; 0: upright)."),
     smooth: Optional[float] = typer.Option(None, "--smooth", min=0.0,
                                            help="Cutoff in Hz of the live output's low-pass at rest (default 0.5; "
                                                 "higher follows sooner, 0: each frame's estimate as it is); "
@@ -335,6 +340,7 @@ def track(
                    **({} if adapt is None else {"adapt_s": adapt}),
                    tracker=TrackerConfig(distance=distance, dynamics=dynamics,
                                          **({} if refine is None else {"refine_limbs": refine}),
+                                         **({} if lean is None else {"depth_lean_kept": lean}),
                                          **({} if smooth is None else {"smooth_hz": smooth})),
                    background_model=BackgroundConfig(steady=steady,
                                                      **({} if shadow is None else {"shadow_ratio": shadow})))

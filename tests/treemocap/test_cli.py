@@ -110,6 +110,24 @@ def test_bad_inputs_exit_2(scene, tmp_path, tiny_mocap):
                                 *base, "--refine", "-1"])
     assert "--shadow" in _fail(["track", str(scene.video), "--background", str(scene.background),
                                 *base, "--shadow", "1.5"])
+    assert "--lean" in _fail(["track", str(scene.video), "--background", str(scene.background),
+                              *base, "--lean", "1.5"])
+
+
+def test_track_lean_sets_the_share_of_lean_reported(scene, tmp_path, monkeypatch):
+    from treemocap import pipeline
+
+    jobs = []
+
+    def run_track(job, **kw):
+        jobs.append(job)
+        raise KeyboardInterrupt  # stop there: the job is what is checked
+
+    monkeypatch.setattr(pipeline, "run_track", run_track)
+    for extra, want in (([], 0.5), (["--lean", "1"], 1.0), (["--lean", "0"], 0.0)):
+        runner.invoke(app, ["track", str(scene.video), "--background", str(scene.background),
+                            "--out", str(tmp_path / "p.jsonl"), *extra])
+        assert jobs[-1].tracker.depth_lean_kept == want
 
 
 def test_track_without_refinement(scene, tmp_path, tiny_mocap):

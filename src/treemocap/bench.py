@@ -947,6 +947,14 @@ def _f(v, fmt: str = ".0f") -> str:
 
 SCENE_COLUMNS = ("scene", "source", "body / tracked", "frames", "MPJPE mm", "PA-MPJPE mm", "pelvis-rel. mm", "2D px",
                  "PCK@0.5head", "lost %", "accel err mm/f²", "front/back %", "recovery frames")
+_COLUMNS_ABOUT = ("Errors over the 15 contract joints in the frames with a person: *MPJPE*, the mean distance "
+                  "in world metres; *PA-MPJPE*, after the similarity (rotation, scale, shift) that best aligns "
+                  "each frame's estimate to the truth; *pelvis-rel.*, with both pelvises moved to the origin "
+                  "(the pose, not its place); *2D*, pixels of the input; *PCK*, joints within "
+                  f"{ev.PCK_FRACTION:g} head length; *lost*, frames over {ev.LOST_M * 1e3:.0f} mm or without an "
+                  "estimate; *accel err*, how far the joints' acceleration is from the truth's (jitter), mm per "
+                  "frame squared; *front/back*, frames whose estimated front lies within 90 degrees of the true one; "
+                  f"*recovery*, frames after a forced loss until the error is under {ev.RECOVERED_M * 1e3:.0f} mm.")
 GESTURE_COLUMNS = ("scene", "from the true poses", "from the tracked poses", "matched", "missed", "extra")
 _GESTURE_ABOUT = ("The game's gesture recognizer (`treemocap gestures`) run on each scene's true poses and on "
                   f"the tracked ones; a tracked gesture matches a true one of the same name within "
@@ -1074,7 +1082,7 @@ def _machine_line(result: BenchResult) -> str:
 
 def headline_markdown(result: BenchResult, *, plot: str | None = None) -> str:
     """The README block: machine and date, the scene table, Table 1, Figure 4, one plot."""
-    parts = [_machine_line(result), "", _md_table(SCENE_COLUMNS, scene_rows(result))]
+    parts = [_machine_line(result), "", _md_table(SCENE_COLUMNS, scene_rows(result)), "", _COLUMNS_ABOUT]
     if result.timing:
         mem = ", ".join(f"{k} {v:.0f} MB" for k, v in result.peak_memory_mb.items())
         parts += ["", "Time per frame in ms over the frames with a person of all scenes (like the paper's Table 1); peak memory: " + mem + ".",
@@ -1272,7 +1280,8 @@ def write_report(result: BenchResult, out_dir: str | Path) -> tuple[Path, Path]:
          "margin:8px 0}td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px;text-align:right}"
          "img{max-width:100%}</style></head><body>",
          "<h1>treemocap benchmark report</h1>", f"<p>{html.escape(_machine_line(result))}</p>",
-         "<h2>Accuracy per scene</h2>", table(SCENE_COLUMNS, scene_rows(result))]
+         "<h2>Accuracy per scene</h2>", table(SCENE_COLUMNS, scene_rows(result)),
+         f"<p>{html.escape(_COLUMNS_ABOUT)}</p>"]
     if result.timing:
         mem = ", ".join(f"{k} {v:.0f} MB" for k, v in result.peak_memory_mb.items())
         h += ["<h2>Time per frame (Table 1)</h2>", table(("ms/frame", "min", "max", "avg"), _timing_rows(result)),

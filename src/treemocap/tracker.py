@@ -238,6 +238,15 @@ FRESH_YAW = math.radians(45.0)
 #: FACING_GAIN and turns at a rate smoothed by TURN_GAIN, never faster than MAX_TURN_RAD_S.
 FACING_SPLIT = math.radians(60.0)
 FACING_MARGIN = math.radians(10.0)
+#: A subject whose root moved faster than WALK_FACING_SPEED_M_S over each half of the last
+#: WALK_FACING_WINDOW_S, the halves' directions within WALK_FACING_AGREE (the depth's
+#: jitter moves a subject standing by 0.2 m, not on and on), walks forwards: the predicted
+#: front is the direction of the motion (a walk away from the camera shows a back that the
+#: silhouette tells from a front no better than chance), where the body or its twin faces
+#: within WALK_FACING_AGREE of it (a side step does not).
+WALK_FACING_SPEED_M_S = 0.5
+WALK_FACING_WINDOW_S = 1.0
+WALK_FACING_AGREE = math.radians(45.0)
 FACING_GAIN = 0.5
 TURN_GAIN = 0.15
 MAX_TURN_RAD_S = math.radians(180.0)
@@ -1107,7 +1116,7 @@ class Tracker:
         if twin:
             n = self._plane_normal(res.root)
             self._contact_offset = self._contact_offset - 2.0 * (self._contact_offset @ n) * n
-        self._walk = [w for w in self._walk if w[0] > self._clock - STANDING_WINDOW_S] \
+        self._walk = [w for w in self._walk if w[0] > self._clock - max(STANDING_WINDOW_S, WALK_FACING_WINDOW_S)] \
             + [(self._clock, float(res.root[0]), float(res.root[2]))]
         res.node = node
         res.distance = d_best
@@ -1216,10 +1225,27 @@ class Tracker:
     def _walking(self) -> bool:
         """Whether the root moved faster than :data:`STANDING_MAX_SPEED_M_S` over the last
         :data:`STANDING_WINDOW_S` (walking: the guessed legs stride, as the body's do)."""
-        if len(self._walk) < 2 or self._walk[-1][0] - self._walk[0][0] < 0.5 * STANDING_WINDOW_S:
+        walk = [w for w in self._walk if w[0] > self._clock - self._dt - STANDING_WINDOW_S]  # to the last frame's
+        if len(walk) < 2 or walk[-1][0] - walk[0][0] < 0.5 * STANDING_WINDOW_S:
             return False
-        (t0, x0, z0), (t1, x1, z1) = self._walk[0], self._walk[-1]
+        (t0, x0, z0), (t1, x1, z1) = walk[0], walk[-1]
         return math.hypot(x1 - x0, z1 - z0) > STANDING_MAX_SPEED_M_S * (t1 - t0)
+
+    def _motion_yaw(self, root: np.ndarray) -> float | None:
+        """Yaw (radians about +y, 0 = +z) of the root's motion over the last
+        :data:`WALK_FACING_WINDOW_S` to ``root`` (3,) where it walks on (see
+        :data:`WALK_FACING_SPEED_M_S`); else None."""
+        if not self._walk or self._clock - self._walk[0][0] < 0.9 * WALK_FACING_WINDOW_S:
+            return None
+        t0, x0, z0 = self._walk[0]
+        t1, x1, z1 = min(self._walk, key=lambda w: abs(w[0] - 0.5 * (t0 + self._clock)))
+        halves = np.array([[x1 - x0, z1 - z0], [float(root[0]) - x1, float(root[2]) - z1]])
+        if np.any(np.hypot(*halves.T) <= WALK_FACING_SPEED_M_S * np.array([t1 - t0, self._clock - t1])):
+            return None
+        yaws = np.arctan2(halves[:, 0], halves[:, 1])
+        if _angle(float(yaws[1] - yaws[0])) >= WALK_FACING_AGREE:
+            return None
+        return math.atan2(*halves.sum(axis=0))
 
     def _offset_m(self, off: np.ndarray, scale: float) -> np.ndarray:
         """(3,) world metres the canonical image offset ``off`` (dx, dy) px moves the subject by, at its depth."""
@@ -1442,6 +1468,9 @@ class Tracker:
             predicted = self._yaw_to_camera(res.root)
         else:
             predicted = self._facing + self._turn * self._dt
+        walk = self._motion_yaw(res.root)
+        if walk is not None and min(_angle(yaw - walk), _angle(yaw_twin - walk)) < WALK_FACING_AGREE:
+            predicted = walk  # not a side step: one of the two faces about the way it moves
         twin = (_angle(yaw_twin - yaw) > FACING_SPLIT
                 and _angle(yaw_twin - predicted) + FACING_MARGIN < _angle(yaw - predicted))
         if twin:

@@ -122,6 +122,44 @@ def test_height_seen_from_behind_is_ranged_from_the_heels():
     assert gauge(back, toe_m=table[table.size // 2]) == pytest.approx(body.height_m, rel=0.015)
     assert gauge(back) > 1.03 * body.height_m  # the toes' offset, which the heels lack
 
+def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
+    """A body facing the camera, its root moving away from it faster than
+    WALK_FACING_SPEED_M_S over the last WALK_FACING_WINDOW_S: the front is taken for the way
+    it walks, the twin (its back to the camera) is reported. Slower, stepping sideways, or
+    away and then back (the depth's jitter), the front the track predicts (the camera, on a
+    fresh track) stands."""
+    from treemocap.body import neutral_pose, put_on_floor
+    from treemocap.evaluate import facing
+    from treemocap.tracker import WALK_FACING_SPEED_M_S, WALK_FACING_WINDOW_S, FrameResult
+
+    body = get_body("M04")
+    pose = put_on_floor(body, neutral_pose(arm_down_deg=60.0)[None], per_frame=True)[0]
+    joints = contract_joints(forward_kinematics(body.skeleton, pose[None])[0])[0]
+    assert facing(joints[None])[0] @ [0.0, 1.0] > 0.9  # facing +z, the default camera
+
+    def reported(dx: float, dz: float, back: bool = False) -> np.ndarray:
+        """The front reported after the root moved by (dx, dz) m, uniformly (or there and back)."""
+        tr = Tracker(small_tree, default_camera())
+        t = np.linspace(0.0, WALK_FACING_WINDOW_S, 31)[:-1]
+        f = t / WALK_FACING_WINDOW_S - 1.0
+        if back:
+            f = -np.minimum(f + 1.0, -f)
+        tr._clock = WALK_FACING_WINDOW_S
+        tr._walk = [(ti, fi * dx, fi * dz) for ti, fi in zip(t, f)]
+        res = FrameResult(0, 0.0, joints_3d=joints.copy(), root=pose[:3].copy(), pose=pose.copy())
+        tr._choose_facing(res)
+        assert abs(tr._heading) < 0.1 or abs(abs(tr._heading) - np.pi) < 0.1  # the front tracked is the one reported
+        return facing(res.joints_3d[None])[0]
+
+    fast = 1.2 * WALK_FACING_SPEED_M_S * WALK_FACING_WINDOW_S
+    assert reported(0.0, -fast) @ [0.0, 1.0] < -0.9  # walking away: the back is to the camera
+    assert reported(0.0, fast) @ [0.0, 1.0] > 0.9  # walking towards it
+    assert reported(-0.3 * fast, -fast) @ [0.0, 1.0] < -0.9  # and away at an angle
+    assert reported(0.0, -0.8 * fast / 1.2) @ [0.0, 1.0] > 0.9
+    assert reported(0.0, -fast, back=True) @ [0.0, 1.0] > 0.9
+    assert reported(fast, 0.0) @ [0.0, 1.0] > 0.9  # a side step: front and back both 90 degrees off
+
+
 def test_view_twin_has_the_same_silhouette_and_faces_the_other_way(shared_mocap):
     from treemocap.body import neutral_pose, put_on_floor
     from treemocap.evaluate import facing

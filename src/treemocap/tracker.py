@@ -481,7 +481,7 @@ class Tracker:
         self._cut_row: float | None = None
         # the last such row, and the frames in a row it lay there (when last counted)
         self._lost_row, self._lost_frames, self._lost_at = 0.0, 0, -1
-        self._feet_at: np.ndarray | None = None  # the last frame's lowest pixel (u, v) if it was read as feet
+        self._feet_at: np.ndarray | None = None  # lowest pixel (u, v) of the last feet a top agreed with
         self._ground_u = 0.0  # and its column of the ground point
         self._prev_depth: float | None = None
         self._last_time: float | None = None
@@ -596,8 +596,9 @@ class Tracker:
         it are not scored (:meth:`_below_picture`). On a fresh track, whose size is unknown,
         the feet are checked so against the head of a ``TALLEST_SUBJECT_M`` subject; with no
         top to check them against, a lowest pixel where legs were lost ``LOST_ROW_FRAMES``
-        frames in a row is no foot either. A lowest pixel within ``LOST_ROW_PX`` of the
-        last frame's feet is read as the feet whatever the top reads. Where the feet are out of the picture, the top is
+        frames in a row is no foot either. A lowest pixel within ``LOST_ROW_PX`` of feet
+        that a top agreed with, read in every frame since, is read as the feet whatever
+        the top reads. Where the feet are out of the picture, the top is
         ranged on only if it looks like a head (:func:`head_on_top`) and lies
         ``TOP_RANGE_RISE_M`` or more above or below the camera; on a fresh track, at the
         height of the subject standing upright (``RAISED_HAND_REACH`` of it for a raised
@@ -639,13 +640,17 @@ class Tracker:
             # further than that)
             top, fresh_check = TALLEST_SUBJECT_M, True
         from_top = self._top_depth(mask, top_row, top) if top_row > 1 and top is not None else None
-        # a lowest pixel within LOST_ROW_PX of the last frame's feet is the feet still, whatever
-        # the top reads: they stay put when a hand goes up over the head faster than the pose
-        # follows (the top reads near); legs the background model loses move it up
+        # a lowest pixel within LOST_ROW_PX of feet a head on top agreed with, read in every
+        # frame since, is the feet still, whatever the top reads: they stay put when a hand
+        # goes up over the head faster than the pose follows (the top reads near); legs the
+        # background model loses move it up
         stayed = from_feet is not None and self._feet_at is not None \
             and bool(np.all(np.abs(foot - self._feet_at) <= LOST_ROW_PX))
-        if from_feet is not None and from_top is not None and not stayed and from_feet - from_top > max(
-                DEPTH_AGREEMENT_M, from_top * TOP_HEIGHT_SD_M / abs(top - self.cam.center[1])):
+        apart = from_feet is not None and from_top is not None and from_feet - from_top > max(
+            DEPTH_AGREEMENT_M, from_top * TOP_HEIGHT_SD_M / abs(top - self.cam.center[1]))
+        if from_top is not None and from_feet is not None and not apart and not fresh_check:
+            self._feet_at = foot.copy()
+        if apart and not stayed:
             # the feet read further than the top, by more than the top's height error
             # makes of it: a hand raised over the head (the top reads near), or legs the
             # background model lost (the lowest pixel is no foot and reads far); the
@@ -664,7 +669,8 @@ class Tracker:
             # pixel lies where legs were lost frame after frame: still no foot (a desk's edge)
             from_feet = None
             self._cut_row = float(foot[1])
-        self._feet_at = None if from_feet is None else foot.copy()
+        if from_feet is None:
+            self._feet_at = None
         if from_feet is not None:
             self._lost_frames = 0
             if fresh_check:

@@ -989,27 +989,42 @@ def test_a_lowest_pixel_where_legs_were_lost_frame_after_frame_stays_no_foot(sma
     assert tr._cut_row == 174.5 and tr._lost_frames == LOST_ROW_FRAMES + 1
 
 
-def test_feet_where_the_last_frames_feet_were_read_stay_the_feet(small_tree):
-    """A hand raised over the head faster than the pose follows: the top reads 2 m nearer
-    than the feet and the size sides with it, but the lowest pixel lies where the last
-    frame's feet were read, so the feet are read; moved up 5 px (legs the background model
-    lost), they are dropped as before."""
+def _agreeing_top(tr: Tracker, mask: np.ndarray, top_row: int, depth: float) -> float:
+    """The top height (m) whose reading from ``mask``'s top row is nearest ``depth``."""
+    heights = np.linspace(1.0, 2.5, 301)
+    readings = np.array([tr._top_depth(mask, top_row, h) or np.inf for h in heights])
+    return float(heights[np.argmin(np.abs(readings - depth))])
+
+
+def test_feet_a_top_agreed_with_stay_the_feet_while_they_stay_put(small_tree):
+    """Feet a head on top agreed with are remembered; then a hand raised over the head
+    faster than the pose follows: the top reads 2 m nearer than the feet and the size sides
+    with it, but the lowest pixel has not moved, so the feet are read. Moved up 5 px (legs
+    the background model lost), they are dropped as before; feet never confirmed by a top
+    are not remembered."""
     from treemocap.tree import foot_pixels
 
     tr = Tracker(small_tree, default_camera())
     mask = np.zeros((240, 320), bool)
     mask[60:175, 150:170] = True
+    tr._depth, tr._top_height = 3.0, None
+    tr.ground_position(mask)
+    assert tr._feet_at is None  # no top to agree with
+    from_feet = tr._reading
+    tr._top_height = _agreeing_top(tr, mask, 60, from_feet)
+    tr.ground_position(mask)
+    foot = foot_pixels(mask[None])[0]
+    assert np.array_equal(tr._feet_at, foot)
     tr._top_height = 1.7
     tr._size_depth = lambda *a, **k: 3.0
-    tr._feet_at = foot_pixels(mask[None])[0]
     tr.ground_position(mask)
     assert tr._cut_row is None
-    from_feet = tr._reading
-    tr._feet_at = foot_pixels(mask[None])[0] + np.array([0.0, 5.0])
+    assert abs(tr._reading - from_feet) < 0.05
+    tr._feet_at = foot + np.array([0.0, 5.0])
     tr.ground_position(mask)
     assert tr._cut_row == 174.5
     assert tr._reading < from_feet - 1.5
-    assert tr._feet_at is None  # nothing read as feet: the next frame has no feet to stay at
+    assert tr._feet_at is None  # nothing read as feet: nothing to stay at
 
 
 def test_feet_that_agree_with_the_top_are_read_where_legs_were_lost_frame_after_frame(small_tree):
@@ -1024,9 +1039,7 @@ def test_feet_that_agree_with_the_top_are_read_where_legs_were_lost_frame_after_
     tr._depth, tr._top_height = 3.0, None
     tr.ground_position(mask)
     from_feet = tr._reading
-    heights = np.linspace(1.0, 2.5, 301)
-    readings = np.array([tr._top_depth(mask, 60, h) or np.inf for h in heights])
-    tr._top_height = float(heights[np.argmin(np.abs(readings - from_feet))])
+    tr._top_height = _agreeing_top(tr, mask, 60, from_feet)
     tr._lost_row, tr._lost_frames, tr._feet_at = 175.0, LOST_ROW_FRAMES + 5, None
     tr.ground_position(mask)
     assert tr._cut_row is None and tr._lost_frames == 0

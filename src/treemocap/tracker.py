@@ -1231,7 +1231,8 @@ class Tracker:
     def _walking(self) -> bool:
         """Whether the root moved faster than :data:`STANDING_MAX_SPEED_M_S` over the last
         :data:`STANDING_WINDOW_S` (walking: the guessed legs stride, as the body's do)."""
-        walk = [w for w in self._walk if w[0] > self._clock - self._dt - STANDING_WINDOW_S]  # to the last frame's
+        # this frame's root is not in the list yet: the window ends at the last frame's
+        walk = [w for w in self._walk if w[0] > self._clock - self._dt - STANDING_WINDOW_S]
         if len(walk) < 2 or walk[-1][0] - walk[0][0] < 0.5 * STANDING_WINDOW_S:
             return False
         (t0, x0, z0), (t1, x1, z1) = walk[0], walk[-1]

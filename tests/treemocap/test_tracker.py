@@ -122,6 +122,7 @@ def test_height_seen_from_behind_is_ranged_from_the_heels():
     assert gauge(back, toe_m=table[table.size // 2]) == pytest.approx(body.height_m, rel=0.015)
     assert gauge(back) > 1.03 * body.height_m  # the toes' offset, which the heels lack
 
+
 def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
     """A body facing the camera, its root moving away from it faster than
     WALK_FACING_SPEED_M_S over the last WALK_FACING_WINDOW_S: the front is taken for the way

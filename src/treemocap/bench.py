@@ -963,17 +963,14 @@ _GESTURE_ABOUT = ("The game's gesture recognizer (`treemocap gestures`) run on e
 
 def scene_rows(result: BenchResult) -> list[list[str]]:
     """The headline table: one row per scene and one for all scenes together."""
-    rows = []
-    for r in result.scenes:
-        m, s = r.metrics, r.scene
-        rows.append([s.name, s.source, f"{s.body} / {s.tracked_body}", str(m.frames), _f(m.mpjpe_mm),
-                     _f(m.pa_mpjpe_mm), _f(m.rel_mpjpe_mm), _f(m.error_2d_px, ".1f"), _f(m.pck, ".2f"), _f(100 * m.lost),
-                     _f(m.accel_mm, ".1f"), _f(100 * m.front_back_ok), _f(m.recovery_frames)])
+    def cells(m) -> list[str]:  # SCENE_COLUMNS from "frames" to "front/back %"
+        return [str(m.frames), _f(m.mpjpe_mm), _f(m.pa_mpjpe_mm), _f(m.rel_mpjpe_mm), _f(m.error_2d_px, ".1f"),
+                _f(m.pck, ".2f"), _f(100 * m.lost), _f(m.accel_mm, ".1f"), _f(100 * m.front_back_ok)]
+
+    rows = [[r.scene.name, r.scene.source, f"{r.scene.body} / {r.scene.tracked_body}", *cells(r.metrics),
+             _f(r.metrics.recovery_frames)] for r in result.scenes]
     if result.overall is not None:
-        m = result.overall
-        rows.append(["**all**", "", "", str(m.frames), _f(m.mpjpe_mm), _f(m.pa_mpjpe_mm), _f(m.rel_mpjpe_mm),
-                     _f(m.error_2d_px, ".1f"), _f(m.pck, ".2f"), _f(100 * m.lost), _f(m.accel_mm, ".1f"),
-                     _f(100 * m.front_back_ok), ""])
+        rows.append(["**all**", "", "", *cells(result.overall), ""])
     return rows
 
 

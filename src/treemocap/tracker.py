@@ -1331,7 +1331,8 @@ class Tracker:
         chosen offset. Every part whose best swap lowers the distance by ``LIMB_GAIN`` takes
         it; if the swaps together score worse than the best one alone, that one is kept.
         Where the result still leaves an arm's worth of the silhouette unexplained, the arms
-        are also tried from the arm library (:func:`arm_library`).
+        are also tried from the arm library (:func:`arm_library`) on the pose with those
+        swaps, so that a part a donor mended does not hide what the arm gains.
 
         Returns
         -------
@@ -1374,15 +1375,18 @@ class Tracker:
         where = self._unexplained(fw, sil[0], shift)
         if where is not None:
             # the arm whose shoulder is nearer the unexplained pixels first, the other if
-            # they are still there
+            # they are still there; tried on the pose with the swaps so far
+            d_best = mask_distances(fw, LIMB_LEVEL, sil, shift)[0] if swaps else d[0]
+            cover_best = render_coverage(self._body, best[None], self._limb_cam, self._rest_bits) if swaps else cover
             shoulders = self._limb_cam.project(tree.joints[pose_i][_SHOULDERS].astype(np.float64)) + shift
             for k in np.argsort(np.linalg.norm(shoulders - where, axis=1)):
-                found = self._library_arm(fw, base, cover, int(k), shift)
-                if found is None or found[0] >= (1.0 - ARM_LIBRARY_GAIN) * d[0] \
-                        or found[0] >= swaps.get(int(k), (np.inf,))[0]:
+                found = self._library_arm(fw, best, cover_best, int(k), shift)
+                if found is None or found[0] >= (1.0 - ARM_LIBRARY_GAIN) * d_best:
                     continue
                 swaps[int(k)] = found
                 best[LIMB_CHANNELS[k]] = found[1]
+                d_best = found[0]
+                cover_best = render_coverage(self._body, best[None], self._limb_cam, self._rest_bits)
                 sil = render_silhouettes(self._body, best[None], self._limb_cam)
                 if self._unexplained(fw, sil[0], shift) is None:
                     break

@@ -607,24 +607,33 @@ def test_arm_library_keeps_one_posture_per_cell_in_groups(small_tree):
     assert np.array_equal(np.unique(group), np.arange(reps.size)) and np.array_equal(group[reps], np.arange(reps.size))
 
 
-def test_library_arm_rescues_an_arm_the_chosen_pose_lacks(small_tree):
-    from treemocap.silhouette import frame_weights
+def _library_case(small_tree):
+    """A tracker, pose 0 of the small tree and the same pose with the library's right arm
+    furthest from its own that does not stand for its group."""
     from treemocap.tracker import LIMB_CHANNELS
 
     body = get_body("M04")
     tr = Tracker(small_tree, default_camera(), TrackerConfig())
     angles, _, reps = tr._arm_library[1]
-    i = 0
-    base = small_tree.poses[i].astype(np.float64)
-    # the library's right arm furthest from this pose's that does not stand for its group
+    base = small_tree.poses[0].astype(np.float64)
     trial = np.repeat(base[None], len(angles), axis=0)
     trial[:, LIMB_CHANNELS[1]] = angles
     dist = np.linalg.norm(_arm_points(body, trial, "right arm") - _arm_points(body, base[None], "right arm"), axis=1)
     dist[reps] = -1.0
-    far = int(np.argmax(dist))
-    seen = trial[far]
-    mask = render_silhouettes(body, seen[None], small_tree.camera)[0]
-    fw = frame_weights(mask, config=tr.dist_config, max_offset=tr.max_offset)
+    return tr, body, base, trial[int(np.argmax(dist))]
+
+
+def _observed(tr, body, pose):
+    from treemocap.silhouette import frame_weights
+
+    mask = render_silhouettes(body, pose[None], tr.tree.camera)[0]
+    return frame_weights(mask, config=tr.dist_config, max_offset=tr.max_offset)
+
+
+def test_library_arm_rescues_an_arm_the_chosen_pose_lacks(small_tree):
+    tr, body, base, seen = _library_case(small_tree)
+    fw = _observed(tr, body, seen)
+
     def sil(pose):
         return render_silhouettes(body, pose[None], tr._limb_cam)[0]
 
@@ -632,10 +641,29 @@ def test_library_arm_rescues_an_arm_the_chosen_pose_lacks(small_tree):
     where = tr._unexplained(fw, sil(base), (0, 0))
     shoulders = tr._limb_cam.project(contract_joints(forward_kinematics(body.skeleton, base[None])[0])[0][[3, 6]])
     assert np.linalg.norm(where - shoulders[1]) < np.linalg.norm(where - shoulders[0])  # by the right arm
-    pose, joints = tr._refine_limbs(fw, i, np.zeros(2), np.zeros(0, np.int64))  # no donor from the tree
+    pose, joints = tr._refine_limbs(fw, 0, np.zeros(2), np.zeros(0, np.int64))  # no donor from the tree
     got, want = _arm_points(body, pose[None], "right arm")[0], _arm_points(body, seen[None], "right arm")[0]
     assert np.linalg.norm(got - want) < 0.5 * np.linalg.norm(_arm_points(body, base[None], "right arm")[0] - want)
     assert np.allclose(joints, contract_joints(forward_kinematics(body.skeleton, pose[None])[0])[0])
+
+
+def test_library_arm_is_scored_with_the_parts_a_donor_mended(small_tree):
+    """Legs a donor mends miss more of the silhouette than the arm: scored on the chosen pose
+    as it came, the library's arm would gain too small a share of the distance to be taken."""
+    from treemocap.tracker import LIMB_CHANNELS
+
+    tr, body, base, seen = _library_case(small_tree)
+    legs = np.concatenate(LIMB_CHANNELS[2:4])
+    reach = [_arm_points(body, small_tree.poses.astype(np.float64), f"{side} leg") for side in ("left", "right")]
+    spread = sum(np.linalg.norm(r - r[0], axis=1) for r in reach)
+    donor = int(np.argmax(spread))  # the tree pose whose legs are furthest from pose 0's
+    seen = seen.copy()
+    seen[legs] = small_tree.poses[donor, legs]
+    fw = _observed(tr, body, seen)
+    pose, _ = tr._refine_limbs(fw, 0, np.zeros(2), np.array([donor]))
+    got, want = _arm_points(body, pose[None], "right arm")[0], _arm_points(body, seen[None], "right arm")[0]
+    assert np.linalg.norm(got - want) < 0.5 * np.linalg.norm(_arm_points(body, base[None], "right arm")[0] - want)
+    assert np.allclose(pose[legs], seen[legs])
 
 
 def test_unsure_trousers_are_not_taken_for_background(small_tree, shared_mocap):

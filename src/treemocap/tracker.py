@@ -153,6 +153,9 @@ TOP_HEIGHT_SD_M = 0.05
 #: check it against (a desk's edge stays put while a hand goes up).
 LOST_ROW_PX = 2.0
 LOST_ROW_FRAMES = 10
+#: A subject whose silhouette runs out of the picture's bottom stands at most this much
+#: further than the floor seen at its lowest pixel, m (a leg or a hand reaching forward).
+BOTTOM_REACH_M = 0.5
 #: Height of the tallest subject, metres (see :meth:`Tracker.ground_position`).
 TALLEST_SUBJECT_M = 2.0
 #: Body parts the refinement swaps, by the joints whose angles move them (the spine carries
@@ -548,8 +551,10 @@ class Tracker:
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
         :func:`fuse_depths`; which of them count is :meth:`_feet_and_top`'s. With no top to
         range on, :meth:`_size_depth` tells, over the whole range of depths on a fresh track.
-        The held depth follows the readings (:meth:`_held_depth`); when nothing can be read
-        the last depth is kept. The lateral position is the silhouette's median column,
+        A silhouette that runs out of the picture's bottom reads no further than
+        :meth:`_below_bottom`. The held depth follows the readings (:meth:`_held_depth`);
+        when nothing can be read the last depth is kept. The lateral position is the
+        silhouette's median column,
         which does not depend on the pose estimate, so a wrong estimate cannot drag the
         alignment away.
         """
@@ -573,6 +578,11 @@ class Tracker:
             if size is not None and abs(math.log(from_top / size)) > math.log(TOP_SIZE_AGREEMENT):
                 from_top, sized = size, True
         depth = fuse_depths(from_feet, from_top)
+        far = self._below_bottom(foot) if from_feet is None else math.inf
+        if depth is not None and depth > far:
+            # legs that run out of the picture's bottom stand nearer than the floor seen
+            # there: a fresh track starts there, a held one takes no reading
+            depth = far if self._depth is None else None
         self._reading = depth if depth is not None and MIN_DEPTH_M < depth < 50 else None
         self._ground_u = u_med
         depth = self._held_depth(self._reading, sized)
@@ -680,6 +690,22 @@ class Tracker:
             self._lost_frames = self._lost_frames + 1 if near else 1
             self._lost_row, self._lost_at = self._cut_row, self._frame
         return from_feet, from_top
+
+    def _below_bottom(self, foot: np.ndarray) -> float:
+        """Farthest camera depth, metres, of a subject whose lowest pixel ``foot`` (u, v) lies
+        on the picture's bottom edge: the floor seen there plus ``BOTTOM_REACH_M`` (inf when
+        it lies above the edge, or the floor is not seen there).
+
+        What runs out of the bottom stands above the floor, so nearer than the floor seen
+        at that pixel; a subject's top alone, ranged with an adult's height on a fresh
+        track, read a child 2.5 m away with the feet just out of the picture at 18 m.
+        """
+        if not np.all(np.isfinite(foot)) or self._level.rows_below(*foot) > 0.5:
+            return math.inf
+        g = self.cam.ground_point(foot)
+        if not np.all(np.isfinite(g)):
+            return math.inf
+        return float(self.cam.world_to_camera(g)[2]) + BOTTOM_REACH_M
 
     def _doubtful_top(self, mask: np.ndarray, top_row: int) -> bool:
         """Whether the top that level ``mask`` was ranged on may be no head: on a fresh track,

@@ -1214,6 +1214,34 @@ def test_a_top_that_runs_into_the_pictures_side_must_agree_with_the_size(small_t
     assert tr._reading == pytest.approx(size * TOP_SIZE_AGREEMENT * 0.95)
 
 
+def test_legs_that_run_out_of_the_bottom_stand_nearer_than_the_floor_seen_there(small_tree, monkeypatch):
+    """A child 2.5 m away with the feet just out of the picture: the top, ranged with an
+    adult's height on a fresh track, read 18 m. What runs out of the bottom stands above the
+    floor, so nearer than the floor seen at the lowest pixel (plus BOTTOM_REACH_M): a fresh
+    track starts there, a held one takes no reading; a silhouette clear of the bottom does
+    not bound its reading."""
+    from treemocap.tracker import BOTTOM_REACH_M
+
+    cam = default_camera()
+    tr = Tracker(small_tree, cam)
+    monkeypatch.setattr(tr, "_feet_and_top", lambda m, row, foot, u: (None, 18.0))
+    legs = np.zeros((240, 320), bool)
+    legs[110:, 150:170] = True  # running off the bottom
+    floor = cam.world_to_camera(tr.cam.ground_point(np.array([159.5, 239.5])))[2]
+    assert 2.0 < floor < 2.6
+    tr._depth = None
+    tr.ground_position(legs)
+    assert tr._reading == pytest.approx(floor + BOTTOM_REACH_M)
+    tr._depth = 2.5
+    tr.ground_position(legs)
+    assert tr._reading is None
+    clear = legs.copy()
+    clear[200:] = False
+    tr._depth = None
+    tr.ground_position(clear)
+    assert tr._reading == pytest.approx(18.0)
+
+
 def _track_errors(tree, cam, masks, truth):
     tr = Tracker(tree, cam)
     errs, px = [], []

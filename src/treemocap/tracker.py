@@ -624,7 +624,7 @@ class Tracker:
         offset = offset + (np.clip(along, typical - CONTACT_DEPTH_M, typical + CONTACT_DEPTH_M) - along) * view
         at_side = self._level.at_side(mask)
         from_feet = None
-        if np.all(np.isfinite(foot)) and self._level.rows_below(*foot) > 0.5:
+        if np.all(np.isfinite(foot)) and self._level.rows_below(*foot) > 0.0:
             g = self.cam.ground_point(foot)
             if np.all(np.isfinite(g)) and self._could_stand_at(g, top_row):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
@@ -700,7 +700,7 @@ class Tracker:
         at that pixel; a subject's top alone, ranged with an adult's height on a fresh
         track, read a child 2.5 m away with the feet just out of the picture at 18 m.
         """
-        if not np.all(np.isfinite(foot)) or self._level.rows_below(*foot) > 0.5:
+        if not np.all(np.isfinite(foot)) or self._level.rows_below(*foot) > 0.0:
             return math.inf
         g = self.cam.ground_point(foot)
         if not np.all(np.isfinite(g)):
@@ -1943,16 +1943,16 @@ class HeightGauge:
 def _extents(mask: np.ndarray, level: LevelView | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """Lowest pixel (:func:`foot_pixels`) and top pixel (the top row's middle, at its upper
     edge), (u, v) each, of a silhouette with 10 or more rows of 2 pixels that touches neither
-    the picture's top nor its bottom edge (within a row; those of ``level``'s picture where
+    the picture's top (within a row) nor its bottom row (those of ``level``'s picture where
     given, else the array's); else None."""
     rows = np.flatnonzero(mask.sum(axis=1) >= 2)
     if rows.size < 10:
         return None
     low, high = np.flatnonzero(mask[rows[-1]]), np.flatnonzero(mask[rows[0]])
     if level is None:
-        near_edge = rows[-1] >= mask.shape[0] - 2 or rows[0] <= 1
+        near_edge = rows[-1] >= mask.shape[0] - 1 or rows[0] <= 1
     else:
-        near_edge = min(level.rows_below(u, rows[-1]) for u in (low[0], low[-1])) <= 1 \
+        near_edge = min(level.rows_below(u, rows[-1]) for u in (low[0], low[-1])) <= 0 \
             or min(level.rows_above(u, rows[0]) for u in (high[0], high[-1])) <= 1
     if near_edge:
         return None

@@ -1242,6 +1242,24 @@ def test_legs_that_run_out_of_the_bottom_stand_nearer_than_the_floor_seen_there(
     assert tr._reading == pytest.approx(18.0)
 
 
+def test_feet_one_row_above_the_pictures_bottom_are_in_the_picture(small_tree):
+    """A child 2.5 m from a webcam 1 m high: the feet end one row above the bottom of the
+    320x240 picture. They are read, and the silhouette's height measured; a silhouette on
+    the bottom row runs out of the picture."""
+    from treemocap.tracker import _extents
+    from treemocap.tree import foot_pixels
+
+    tr = Tracker(small_tree, default_camera())
+    for last, seen in ((238, True), (239, False)):
+        mask = np.zeros((240, 320), bool)
+        mask[110:last + 1, 150:170] = True
+        foot = foot_pixels(mask[None])[0]
+        tr._depth = None
+        assert (tr._feet_and_top(mask, 110, foot, 159.5)[0] is not None) == seen
+        assert (_extents(mask, tr._level) is not None) == seen
+        assert (_extents(mask) is not None) == seen
+
+
 def _track_errors(tree, cam, masks, truth):
     tr = Tracker(tree, cam)
     errs, px = [], []

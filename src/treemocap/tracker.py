@@ -1397,13 +1397,14 @@ class Tracker:
         best = base.copy()
         for k, (_, angles) in swaps.items():
             best[LIMB_CHANNELS[k]] = angles
-        sil = render_silhouettes(self._body, best[None], self._limb_cam) if swaps else masks[0]
+        # every triangle stays for some part: the coverage is the silhouette too
+        cover_best = render_coverage(self._body, best[None], self._limb_cam, self._rest_bits) if swaps else cover
+        sil = cover_best != 0
         where = self._unexplained(fw, sil[0], shift)
         if where is not None:
             # the arm whose shoulder is nearer the unexplained pixels first, the other if
             # they are still there; tried on the pose with the swaps so far
             d_best = mask_distances(fw, LIMB_LEVEL, sil, shift)[0] if swaps else d[0]
-            cover_best = render_coverage(self._body, best[None], self._limb_cam, self._rest_bits) if swaps else cover
             shoulders = self._limb_cam.project(tree.joints[pose_i][_SHOULDERS].astype(np.float64)) + shift
             for k in np.argsort(np.linalg.norm(shoulders - where, axis=1)):
                 found = self._library_arm(fw, best, cover_best, int(k), shift)
@@ -1413,7 +1414,7 @@ class Tracker:
                 best[LIMB_CHANNELS[k]] = found[1]
                 d_best = found[0]
                 cover_best = render_coverage(self._body, best[None], self._limb_cam, self._rest_bits)
-                sil = render_silhouettes(self._body, best[None], self._limb_cam)
+                sil = cover_best != 0
                 if self._unexplained(fw, sil[0], shift) is None:
                     break
         if not swaps:

@@ -153,6 +153,10 @@ TOP_HEIGHT_SD_M = 0.05
 #: check it against (a desk's edge stays put while a hand goes up).
 LOST_ROW_PX = 2.0
 LOST_ROW_FRAMES = 10
+#: The model's standing height is gauged at the canonical place, else up to this far beyond
+#: it in these steps, metres (:meth:`Tracker._standing_model_height`).
+MODEL_GAUGE_REACH_M = 2.0
+MODEL_GAUGE_STEP_M = 0.25
 #: A subject whose silhouette runs out of the picture's bottom stands at most this much
 #: further than the floor seen at its lowest pixel, m (a leg or a hand reaching forward).
 BOTTOM_REACH_M = 0.5
@@ -536,10 +540,22 @@ class Tracker:
         self._standing_contact = contact_by_heading(self._body, tree.camera)
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)  # on level frames, as the tracker's
-            self._model_height = self._gauge(standing_silhouette(self._body, self.cam),
-                                             toe_m=float(self._standing_contact[0]))
+            self._model_height = self._standing_model_height()
         self._heading: float | None = None  # body front relative to facing the camera, radians
         self._hand_top = False  # set by :meth:`_feet_and_top`
+
+    def _standing_model_height(self) -> float | None:
+        """The body model's standing height as :class:`HeightGauge` reads it, metres: at the
+        canonical place, else at the nearest place up to ``MODEL_GAUGE_REACH_M`` beyond it
+        whose silhouette clears the picture's bottom (a camera 2.5 m from the origin shows
+        the canonical subject's toes on its bottom row); None when there is none."""
+        anchor, _ = canonical_anchor(self.cam)
+        for step in np.arange(0.0, MODEL_GAUGE_REACH_M + 1e-9, MODEL_GAUGE_STEP_M):
+            h = self._gauge(standing_silhouette(self._body, self.cam, ground=anchor + step * self._view),
+                            toe_m=float(self._standing_contact[0]))
+            if h is not None:
+                return h
+        return None
 
     # -- alignment ------------------------------------------------------------------
     def ground_position(self, mask: np.ndarray) -> tuple[np.ndarray, float] | None:
@@ -624,7 +640,7 @@ class Tracker:
         offset = offset + (np.clip(along, typical - CONTACT_DEPTH_M, typical + CONTACT_DEPTH_M) - along) * view
         at_side = self._level.at_side(mask)
         from_feet = None
-        if np.all(np.isfinite(foot)) and self._level.rows_below(*foot) > 0.0:
+        if self._above_bottom(foot):
             g = self.cam.ground_point(foot)
             if np.all(np.isfinite(g)) and self._could_stand_at(g, top_row):
                 from_feet = float(self.cam.world_to_camera(g - offset)[2])
@@ -691,6 +707,11 @@ class Tracker:
             self._lost_row, self._lost_at = self._cut_row, self._frame
         return from_feet, from_top
 
+    def _above_bottom(self, foot: np.ndarray) -> bool:
+        """Whether lowest pixel ``foot`` (u, v, NaN for none) lies above the picture's bottom
+        row: a silhouette that ends there is in the picture."""
+        return bool(np.all(np.isfinite(foot)) and self._level.rows_below(*foot) > 0.0)
+
     def _below_bottom(self, foot: np.ndarray) -> float:
         """Farthest camera depth, metres, of a subject whose lowest pixel ``foot`` (u, v) lies
         on the picture's bottom edge: the floor seen there plus ``BOTTOM_REACH_M`` (inf when
@@ -700,7 +721,7 @@ class Tracker:
         at that pixel; a subject's top alone, ranged with an adult's height on a fresh
         track, read a child 2.5 m away with the feet just out of the picture at 18 m.
         """
-        if not np.all(np.isfinite(foot)) or self._level.rows_below(*foot) > 0.0:
+        if not np.all(np.isfinite(foot)) or self._above_bottom(foot):
             return math.inf
         g = self.cam.ground_point(foot)
         if not np.all(np.isfinite(g)):
@@ -2074,7 +2095,8 @@ def _median_column(mask):  # pragma: no cover - numba
     return 0.5 * (lo + hi)
 
 
-def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0) -> np.ndarray:
+def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0, *,
+                        ground: np.ndarray | None = None) -> np.ndarray:
     """Silhouettes of ``body`` standing upright, arms down, at the canonical place.
 
     Parameters
@@ -2083,6 +2105,8 @@ def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0) -> np
     cam : Camera
     turn : float or (N,) float ndarray
         Heading relative to facing the camera, radians (positive turns about +y).
+    ground : (3,) float ndarray, optional
+        World ground point to stand on instead, metres (facing the camera from there).
 
     Returns
     -------
@@ -2093,6 +2117,9 @@ def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0) -> np
     from .render import render_silhouettes
 
     anchor, facing = canonical_anchor(cam)
+    if ground is not None:
+        anchor = np.asarray(ground, np.float64)
+        facing = math.atan2(cam.center[0] - anchor[0], cam.center[2] - anchor[2])
     turns = np.atleast_1d(np.asarray(turn, np.float64))
     pose = neutral_pose(arm_down_deg=70.0)
     pose[0], pose[2] = anchor[0], anchor[2]

@@ -61,10 +61,9 @@ TRACK_RESOLUTION = (320, 240)
 #: in these steps, metres; the world origin counts from ``ANCHOR_NEAREST_M``.
 ANCHOR_MIN_M, ANCHOR_MAX_M, ANCHOR_STEP_M = 3.0, 10.0, 0.1
 ANCHOR_NEAREST_M = 1.0
-#: A person is seen whole from the feet to this height, with the feet (up to this far
-#: before the root: the toes, a stride) this fraction of the image height above its bottom edge.
+#: A person is seen whole from the feet to this height, with the feet this fraction of the
+#: image height above its bottom edge.
 WHOLE_HEIGHT_M = 2.0
-WHOLE_REACH_M = 0.3
 WHOLE_MARGIN = 0.03
 
 Progress = Callable[[str, int, int], None]
@@ -215,17 +214,13 @@ def canonical_anchor(camera: Camera) -> tuple[np.ndarray, float]:
 
 def _seen_whole(camera: Camera, ground: np.ndarray) -> bool:
     """Whether a person standing on ``ground`` (3,) is in the image from the feet to
-    ``WHOLE_HEIGHT_M``, the feet (``WHOLE_REACH_M`` nearer the camera too) at least
-    ``WHOLE_MARGIN`` of the height above the bottom edge."""
+    ``WHOLE_HEIGHT_M``, the feet at least ``WHOLE_MARGIN`` of the height above the bottom edge."""
     z = camera.world_to_camera(ground)[2]
     if not ANCHOR_NEAREST_M <= z <= ANCHOR_MAX_M:
         return False
-    toward = camera.center - ground
-    toward[1] = 0.0
-    toes = ground + WHOLE_REACH_M * toward / max(float(np.linalg.norm(toward)), 1e-9)
-    uv = camera.project(np.stack([ground, ground + np.array([0.0, WHOLE_HEIGHT_M, 0.0]), toes]))
+    uv = camera.project(np.stack([ground, ground + np.array([0.0, WHOLE_HEIGHT_M, 0.0])]))
     inside = (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0)
-    return bool(inside.all() and uv[[0, 2], 1].max() <= (1.0 - WHOLE_MARGIN) * camera.height)
+    return bool(inside.all() and uv[0, 1] <= (1.0 - WHOLE_MARGIN) * camera.height)
 
 
 def foot_pixels(masks: np.ndarray) -> np.ndarray:

@@ -1170,6 +1170,8 @@ def test_a_fresh_tracks_top_reading_must_agree_with_the_size(small_tree, monkeyp
     from treemocap.tracker import TOP_SIZE_AGREEMENT
 
     tr = Tracker(small_tree, default_camera())
+    # the readings are given: the bound of the floor seen at the bottom has its own test
+    monkeypatch.setattr(tr, "_below_bottom", lambda foot: float("inf"))
     mask = np.zeros((240, 320), bool)
     mask[60:, 140:180] = True  # runs off the bottom edge: no feet
     size = 1.4
@@ -1197,6 +1199,8 @@ def test_a_top_that_runs_into_the_pictures_side_must_agree_with_the_size(small_t
     from treemocap.tracker import TOP_SIZE_AGREEMENT
 
     tr = Tracker(small_tree, default_camera())
+    # the readings are given: the bound of the floor seen at the bottom has its own test
+    monkeypatch.setattr(tr, "_below_bottom", lambda foot: float("inf"))
     size = 2.0
     monkeypatch.setattr(tr, "_size_depth", lambda m, u, depth=None: size)
     monkeypatch.setattr(tr, "_feet_and_top", lambda m, row, foot, u: (None, 3.6))
@@ -1258,6 +1262,22 @@ def test_feet_one_row_above_the_pictures_bottom_are_in_the_picture(small_tree):
         assert (tr._feet_and_top(mask, 110, foot, 159.5)[0] is not None) == seen
         assert (_extents(mask, tr._level) is not None) == seen
         assert (_extents(mask) is not None) == seen
+
+
+def test_the_models_height_is_gauged_beyond_a_canonical_place_that_cuts_its_toes(small_tree):
+    """A camera 2.5 m from the origin shows the canonical subject's toes on its bottom row, so
+    the model's standing silhouette there has no height to gauge and no subject's size could
+    be measured against it: it is gauged a little further away, where it reads as the model's
+    height seen from 3 m."""
+    from treemocap.camera import Camera
+
+    cam = default_camera()
+    near = Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.R, cam.t + [0.0, 0.0, -0.5])
+    tr, tr_near = Tracker(small_tree, cam), Tracker(small_tree, near)
+    toe = float(tr_near._standing_contact[0])
+    assert tr_near._gauge(standing_silhouette(tr_near._body, tr_near.cam), toe_m=toe) is None
+    assert tr._model_height is not None
+    assert tr_near._model_height == pytest.approx(tr._model_height, rel=0.02)
 
 
 def _track_errors(tree, cam, masks, truth):

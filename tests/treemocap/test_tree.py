@@ -3,8 +3,8 @@ import pytest
 
 from treemocap.cache import CacheError
 from treemocap.silhouette import LEVEL_SHAPES, masks_to_runs, runs_to_masks
-from treemocap.camera import Camera, default_camera, rolled_camera
-from treemocap.tree import (ANCHOR_STEP_M, WHOLE_HEIGHT_M, WHOLE_MARGIN, WHOLE_REACH_M, TreeConfig, canonical_anchor, foot_pixels,
+from treemocap.camera import default_camera, rolled_camera
+from treemocap.tree import (ANCHOR_STEP_M, WHOLE_HEIGHT_M, WHOLE_MARGIN, TreeConfig, canonical_anchor, foot_pixels,
                             load_tree, pair_xor, save_tree, tree_key, tree_sheet, tree_summary)
 
 
@@ -90,11 +90,8 @@ def test_save_load_and_corruption(small_tree, tmp_path):
 
 
 def _whole(cam, ground):
-    toward = cam.center - ground
-    toward[1] = 0.0
-    toes = ground + WHOLE_REACH_M * toward / np.linalg.norm(toward)
-    uv = cam.project(np.stack([ground, ground + [0.0, WHOLE_HEIGHT_M, 0.0], toes]))
-    return uv[1, 1] >= 0 and max(uv[0, 1], uv[2, 1]) <= (1 - WHOLE_MARGIN) * cam.height
+    uv = cam.project(np.stack([ground, ground + [0.0, WHOLE_HEIGHT_M, 0.0]]))
+    return uv[1, 1] >= 0 and uv[0, 1] <= (1 - WHOLE_MARGIN) * cam.height
 
 
 def test_canonical_anchor_shows_a_standing_person_whole():
@@ -107,19 +104,7 @@ def test_canonical_anchor_shows_a_standing_person_whole():
     assert anchor[1] == 0.0 and anchor[0] == pytest.approx(0.0) and facing == pytest.approx(0.0)
     assert _whole(wide, anchor)
     assert not _whole(wide, anchor + [0.0, 0.0, ANCHOR_STEP_M])  # the nearest such place
-    assert 3.0 < wide.world_to_camera(anchor)[2] < 3.8
-
-
-def test_canonical_anchor_shows_the_toes_too():
-    """A camera 2.5 m from the origin sees the ground below the root there, 4% above the
-    picture's bottom, but not the toes before it: the tree would hold no whole standing
-    silhouette, and a subject's size could not be measured against the model's."""
-    cam = default_camera()
-    near = Camera(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy, cam.R, cam.t + [0.0, 0.0, -0.5])
-    assert near.project(np.zeros(3))[1] < (1 - WHOLE_MARGIN) * near.height
-    assert not _whole(near, np.zeros(3))
-    anchor, _ = canonical_anchor(near)
-    assert _whole(near, anchor) and near.world_to_camera(anchor)[2] == pytest.approx(3.0)
+    assert 3.0 < wide.world_to_camera(anchor)[2] < 3.6
 
 
 def test_foot_pixels():

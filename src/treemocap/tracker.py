@@ -721,10 +721,8 @@ class Tracker:
         at that pixel; a subject's top alone, ranged with an adult's height on a fresh
         track, read a child 2.5 m away with the feet just out of the picture at 18 m.
         """
-        if not np.all(np.isfinite(foot)) or self._above_bottom(foot):
-            return math.inf
         g = self.cam.ground_point(foot)
-        if not np.all(np.isfinite(g)):
+        if self._above_bottom(foot) or not np.all(np.isfinite(g)):
             return math.inf
         return float(self.cam.world_to_camera(g)[2]) + BOTTOM_REACH_M
 

@@ -41,7 +41,8 @@ from .silhouette import (DEFAULT_UNSURE_WEIGHT, DistanceConfig, distances, dista
 from .skeleton import (CONTRACT_NAMES, INDEX, MIRROR_CONTRACT, PARENTS, POSE_DIM, angle_slice, contract_joints,
                        euler_zyx_to_matrix, forward_kinematics, matrix_to_euler_zyx, mirror_poses,
                        wrap_angles)
-from .tree import MOTION_SIGMA_FPS, TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels
+from .tree import (MOTION_SIGMA_FPS, TRACK_RESOLUTION, PoseTree, canonical_anchor, foot_pixels,
+                   yaw_to_camera)
 
 log = logging.getLogger(__name__)
 
@@ -1505,8 +1506,7 @@ class Tracker:
 
     def _yaw_to_camera(self, point: np.ndarray) -> float:
         """Heading (radians about +y, 0 = facing +z) that faces the camera from ``point``."""
-        c = self.cam.center
-        return math.atan2(c[0] - point[0], c[2] - point[2])
+        return yaw_to_camera(self.cam, point)
 
     def _choose_facing(self, res: FrameResult) -> bool:
         """Report the estimate or its :func:`view_twin`, whichever keeps the body's turn going.
@@ -2117,7 +2117,7 @@ def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0, *,
     anchor, facing = canonical_anchor(cam)
     if ground is not None:
         anchor = np.asarray(ground, np.float64)
-        facing = math.atan2(cam.center[0] - anchor[0], cam.center[2] - anchor[2])
+        facing = yaw_to_camera(cam, anchor)
     turns = np.atleast_1d(np.asarray(turn, np.float64))
     pose = neutral_pose(arm_down_deg=70.0)
     pose[0], pose[2] = anchor[0], anchor[2]

@@ -208,8 +208,13 @@ def canonical_anchor(camera: Camera) -> tuple[np.ndarray, float]:
         ahead = [np.array([c[0], 0.0, c[2]]) + d * fwd
                  for d in np.arange(ANCHOR_MIN_M, ANCHOR_MAX_M + 1e-9, ANCHOR_STEP_M)]
         anchor = next((a for a in ahead if _seen_whole(camera, a)), ahead[0])
-    d = camera.center - anchor
-    return anchor, float(math.atan2(d[0], d[2]))
+    return anchor, yaw_to_camera(camera, anchor)
+
+
+def yaw_to_camera(camera: Camera, point: np.ndarray) -> float:
+    """Heading (radians about +y, 0 = facing +z) that faces ``camera`` from world ``point`` (3,)."""
+    d = camera.center - np.asarray(point, np.float64)
+    return float(math.atan2(d[0], d[2]))
 
 
 def _seen_whole(camera: Camera, ground: np.ndarray) -> bool:

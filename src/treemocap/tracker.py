@@ -660,11 +660,12 @@ class Tracker:
                 top = None
             if top is not None and abs(top - self.cam.center[1]) < TOP_RANGE_RISE_M:
                 top = None  # a camera near head height: the top's height error swamps its depth
-        elif self._depth is None and top is None and not at_side \
-                and head_on_top(mask, self._z0 / self.cam.fx):
-            # a fresh track, the size unknown, the subject all in the picture's width: the
-            # feet are checked against the head of the tallest subject (only legs lost read
-            # further than that)
+        elif (self._depth is None and top is None or not self._size_settled) and not at_side \
+                and head_on_top(mask, (self._z0 if self._depth is None else self._depth) / self.cam.fx):
+            # a fresh track, or the size still being measured (a first frame of a subject
+            # rising from a crouch reads short), the subject all in the picture's width:
+            # the feet are checked against the head of the tallest subject (only legs lost
+            # read further than that), not against a top the size is not yet known for
             top, fresh_check = TALLEST_SUBJECT_M, True
         from_top = self._top_depth(mask, top_row, top) if top_row > 1 and top is not None else None
         # a lowest pixel within LOST_ROW_PX of feet a head on top agreed with, read in every
@@ -686,8 +687,9 @@ class Tracker:
             sized_at = self._size_depth(mask, u_med, self._depth)
             if sized_at is not None and abs(math.log(from_top / sized_at)) < abs(math.log(from_feet / sized_at)):
                 from_feet = None
-                if fresh_check:
-                    from_top = self._top_depth(mask, top_row, self._standing_height)
+                if fresh_check:  # the pose's top where it has one (a held track)
+                    from_top = self._top_depth(mask, top_row, self._standing_height if self._top_height is None
+                                               else self._top_height)
             else:
                 self._cut_row = None
         elif from_feet is not None and from_top is None and self._lost_frames >= LOST_ROW_FRAMES \
@@ -1096,6 +1098,11 @@ class Tracker:
     def size_factor(self) -> float:
         """The subject's size over the body model's (1 until measured)."""
         return math.exp(self._log_scale)
+
+    @property
+    def _size_settled(self) -> bool:
+        """Whether the size factor is frozen: measured over ``SCALE_FRAMES`` frames, or not measured at all."""
+        return not self.config.adapt_scale or self._model_height is None or len(self._seen_heights) >= SCALE_FRAMES
 
     @property
     def size_measured(self) -> bool:

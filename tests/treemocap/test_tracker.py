@@ -8,9 +8,9 @@ from treemocap.camera import Camera, default_camera, rolled_camera
 from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
-from treemocap.tracker import (GIRTH_FRAMES, MAX_FIT_DISTANCE, RELOCK_FRAMES, SHADOW_REACH_M, SIDEWAYS_MIN_PX, Tracker, TrackerConfig,
-                               contact_by_heading, estimate_height, median_column, occluded_mask, sideways,
-                               standing_silhouette)
+from treemocap.tracker import (GIRTH_FRAMES, MAX_FIT_DISTANCE, RELOCK_FRAMES, SCALE_FRAMES, SHADOW_REACH_M,
+                               SIDEWAYS_MIN_PX, Tracker, TrackerConfig, contact_by_heading, estimate_height,
+                               median_column, occluded_mask, sideways, standing_silhouette)
 
 
 #: For :func:`_sequence`'s clips, which are in the small tree: the tree holds their leans
@@ -1006,7 +1006,7 @@ def test_a_lowest_pixel_where_legs_were_lost_frame_after_frame_stays_no_foot(sma
     were lost LOST_ROW_FRAMES frames in a row are no foot; one frame fewer, they are read."""
     from treemocap.tracker import LOST_ROW_FRAMES
 
-    tr = Tracker(small_tree, default_camera())
+    tr = _sized(Tracker(small_tree, default_camera()))
     mask = np.zeros((240, 320), bool)
     mask[60:175, 150:170] = True
     tr._depth, tr._top_height = 3.0, None
@@ -1016,6 +1016,12 @@ def test_a_lowest_pixel_where_legs_were_lost_frame_after_frame_stays_no_foot(sma
     tr._lost_row, tr._lost_frames = 175.0, LOST_ROW_FRAMES
     tr.ground_position(mask)
     assert tr._cut_row == 174.5 and tr._lost_frames == LOST_ROW_FRAMES + 1
+
+
+def _sized(tr: Tracker) -> Tracker:
+    """``tr`` with its size factor measured (frozen at 1): a held track's top checks the feet."""
+    tr._seen_heights = [tr._model_height] * SCALE_FRAMES
+    return tr
 
 
 def _agreeing_top(tr: Tracker, mask: np.ndarray, top_row: int, depth: float) -> float:
@@ -1033,7 +1039,7 @@ def test_feet_a_top_agreed_with_stay_the_feet_while_they_stay_put(small_tree):
     are not remembered."""
     from treemocap.tree import foot_pixels
 
-    tr = Tracker(small_tree, default_camera())
+    tr = _sized(Tracker(small_tree, default_camera()))
     mask = np.zeros((240, 320), bool)
     mask[60:175, 150:170] = True
     tr._depth, tr._top_height = 3.0, None
@@ -1062,7 +1068,7 @@ def test_feet_that_agree_with_the_top_are_read_where_legs_were_lost_frame_after_
     that agrees with the feet there reads them (they stand where they were)."""
     from treemocap.tracker import LOST_ROW_FRAMES
 
-    tr = Tracker(small_tree, default_camera())
+    tr = _sized(Tracker(small_tree, default_camera()))
     mask = np.zeros((240, 320), bool)
     mask[60:175, 150:170] = True
     tr._depth, tr._top_height = 3.0, None

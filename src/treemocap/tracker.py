@@ -90,6 +90,12 @@ SCALE_FRAMES = 15
 #: Frames with a hand above the head (:func:`head_on_top`) do not count for the size,
 #: unless no other frame came in this many.
 SCALE_WAIT_FRAMES = 90
+#: Once frozen, the size follows a subject who stood up: where SIZE_RISE_FRAMES frames in
+#: a row had their planted feet dropped for a head on top that the size put nearer, and
+#: their median height stands SIZE_RISE_RATIO times the frozen one or more, those frames
+#: are the size (a start crouching or bent over).
+SIZE_RISE_FRAMES = 30
+SIZE_RISE_RATIO = 1.05
 HEAD_DEPTH_M = 0.12
 #: Nearest camera depth of the subject's ground point, metres (the body stays in front of the camera).
 MIN_DEPTH_M = 1.0
@@ -513,6 +519,8 @@ class Tracker:
         self._log_scale = 0.0  # log of subject size / model size
         self._heights: list[float] = []  # standing heights of frames with the head on top
         self._seen_heights: list[float] = []  # of every measurable frame
+        self._risen: list[float] = []  # heights of the last frames in a row with planted feet dropped
+        self._feet_row: float | None = None  # image row of the feet when last read (see _measure_scale)
         self._body = get_body(tree.body_id)
         rest, rest_rot = forward_kinematics(self._body.skeleton, neutral_pose()[None])
         self._rest_rotations = rest_rot[0]  # (30, 3, 3) the standing pose's, facing +z
@@ -702,6 +710,7 @@ class Tracker:
             self._feet_at = None
         if from_feet is not None:
             self._lost_frames = 0
+            self._feet_row = float(foot[1])
             if fresh_check:
                 from_top = None  # the tallest subject's top was a check, no reading
         elif self._cut_row is not None and self._lost_at != self._frame:
@@ -1343,23 +1352,44 @@ class Tracker:
         The median of :class:`HeightGauge` over the first ``SCALE_FRAMES`` measurable frames
         of a session that show the head on top (:func:`head_on_top`; people start upright)
         against the model's own standing silhouette, then frozen: a person does not change
-        size, and a fixed factor keeps the BVH skeleton exact. Until such a frame comes,
-        every measurable frame counts; after ``SCALE_WAIT_FRAMES`` of them, all do. A frame
-        whose lowest pixel was taken for no foot (:meth:`ground_position`) is not measured.
+        size, and a fixed factor keeps the BVH skeleton exact; only a subject who stood up
+        since (see ``SIZE_RISE_FRAMES``) changes it. Until such a frame comes, every
+        measurable frame counts; after ``SCALE_WAIT_FRAMES`` of them, all do. A frame whose
+        lowest pixel was taken for no foot (:meth:`ground_position`) is not measured.
         """
-        if len(self._heights) >= SCALE_FRAMES or self._model_height is None or self._cut_row is not None:
+        frozen = len(self._heights) >= SCALE_FRAMES
+        # once frozen, a lowest pixel dropped for a top that the size puts elsewhere, but
+        # moved at most LOST_ROW_PX a frame since it was last read as the feet (legs lost
+        # jump), is the feet still: a subject who stood up since
+        planted = frozen and self._cut_row is not None and self._feet_row is not None \
+            and abs(self._cut_row - self._feet_row) <= LOST_ROW_PX
+        if planted:
+            self._feet_row = self._cut_row
+        if self._model_height is None or (self._cut_row is not None and not planted):
             return
         h = self._gauge(mask, toe_m=self._typical_contact() if self._walking() else None)
         if h is None:
             return
+        head = self._depth is None or head_on_top(mask, self._depth / self.cam.fx)
+        if frozen:
+            if not planted:
+                self._risen = []  # feet the size agrees with (a hand swung overhead reads tall too)
+            elif head:
+                self._risen = (self._risen + [h])[-SIZE_RISE_FRAMES:]
+                if len(self._risen) == SIZE_RISE_FRAMES \
+                        and np.median(self._risen) >= SIZE_RISE_RATIO * np.median(self._heights):
+                    self._heights, self._risen = self._risen, []
+                    self._size_from(self._heights)
+            return
         self._seen_heights.append(h)
-        if self._depth is None or head_on_top(mask, self._depth / self.cam.fx) \
-                or len(self._seen_heights) > SCALE_WAIT_FRAMES:
+        if head or len(self._seen_heights) > SCALE_WAIT_FRAMES:
             self._heights.append(h)
         # until a frame shows the head on top (hands down), every frame says something
-        heights = self._heights or self._seen_heights
-        r = float(np.median(heights)) / self._model_height
-        self._log_scale = float(np.clip(math.log(r), -0.5, 0.4))
+        self._size_from(self._heights or self._seen_heights)
+
+    def _size_from(self, heights: list[float]) -> None:
+        """Set the size factor to the median of standing ``heights`` (m) over the model's."""
+        self._log_scale = float(np.clip(math.log(float(np.median(heights)) / self._model_height), -0.5, 0.4))
 
     def _unseen_bits(self, pose: np.ndarray) -> int:
         """Bitmask of the parts the silhouette of canonical ``pose`` (78,) does not show (eq. 9).

@@ -9,8 +9,8 @@ from treemocap.mocap import load_clip, place_on_ground, retarget
 from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
 from treemocap.tracker import (GIRTH_FRAMES, MAX_FIT_DISTANCE, RELOCK_FRAMES, SCALE_FRAMES, SHADOW_REACH_M,
-                               SIDEWAYS_MIN_PX, Tracker, TrackerConfig, contact_by_heading, estimate_height,
-                               median_column, occluded_mask, sideways, standing_silhouette)
+                               SIDEWAYS_MIN_PX, SIZE_RISE_FRAMES, Tracker, TrackerConfig, contact_by_heading,
+                               estimate_height, median_column, occluded_mask, sideways, standing_silhouette)
 
 
 #: For :func:`_sequence`'s clips, which are in the small tree: the tree holds their leans
@@ -954,6 +954,39 @@ def test_legs_the_background_model_lost_do_not_run_the_depth_away(small_tree, sh
     err, tr = _depth_errors(small_tree, cam, masks, poses)
     assert np.abs(err[10:]).max() < 0.25, np.round(err, 2)
     assert abs(tr.size_factor - 1.0) < 0.08, tr.size_factor
+
+
+def test_a_subject_rising_from_a_crouch_on_a_fresh_track_gets_its_standing_size(small_tree):
+    """The first frames show a subject deep in a crouch, which the size is measured on
+    (0.61); standing up, the head reads far nearer than the planted feet with that size and
+    the feet are dropped. Those feet have not moved: frames with the head on top still
+    measure the height, and SIZE_RISE_FRAMES of them standing taller than the frozen size
+    become the size (before, it stayed 0.61 and the depth 0.2-0.8 m near)."""
+    from treemocap.motions import scripted_with_events
+
+    body = get_body("M05")
+    poses, _ = scripted_with_events("crouch", body.skeleton, fps=30.0)
+    low = int(np.argmin(poses[:, 1]))
+    poses = np.concatenate([poses[low:], np.repeat(poses[-1:], SCALE_FRAMES + SIZE_RISE_FRAMES, axis=0)])
+    cam = default_camera()
+    err, tr = _depth_errors(small_tree, cam, render_silhouettes(body, poses, cam.scaled(320, 240)), poses)
+    assert np.abs(err[-10:]).max() < 0.15, np.round(err, 2)
+    assert tr.size_factor == pytest.approx(body.height_m / get_body("M04").height_m, rel=0.04)
+
+
+def test_an_arm_swung_overhead_after_the_size_froze_does_not_grow_it(small_tree):
+    """The right arm swings over the head for a second and more: the silhouette stands
+    taller, but the feet are read where the size puts them, so the size stays."""
+    from treemocap.motions import scripted_with_events
+
+    body = get_body("M04")
+    poses, _ = scripted_with_events("swing_right_arm", body.skeleton, fps=30.0)
+    poses = np.concatenate([np.repeat(poses[:1], SCALE_FRAMES + 5, axis=0), poses])
+    cam = default_camera()
+    tr = Tracker(small_tree, cam)
+    sizes = [(tr.process_mask(m, i, i / 30), tr.size_factor)[1]
+             for i, m in enumerate(render_silhouettes(body, poses, cam.scaled(320, 240)))]
+    assert len(set(sizes[SCALE_FRAMES + 5:])) == 1 and sizes[-1] == pytest.approx(1.0, abs=0.05)
 
 
 def test_feet_further_than_a_head_on_top_are_dropped_where_the_size_agrees_with_the_top(small_tree):

@@ -19,7 +19,7 @@ test: $(STAMP)
 	$(BIN)/pytest
 
 bench: $(STAMP)
-	$(BIN)/treemocap bench --out report
+	$(BIN)/treemocap bench --out report --tree-seeds 3
 
 bench-fast: $(STAMP)
 	$(BIN)/pytest benchmarks --benchmark-enable --benchmark-only -o addopts=""

@@ -435,6 +435,10 @@ class BenchResult:
     calibration : list of dict
         Per :data:`CALIBRATION_SCENES` scene: its camera and the fits given its height and
         without (:func:`run_calibration`); empty when not run.
+    other_trees : list of (int, Metrics)
+        Like ``overall``, tracked with the tree built from each further ``TreeConfig.seed``.
+    tree_seed : int
+        The seed of the tree ``overall`` was tracked with.
     """
 
     scenes: list
@@ -448,6 +452,8 @@ class BenchResult:
     tree_info: dict = field(default_factory=dict)
     live: ev.Metrics | None = None
     calibration: list = field(default_factory=list)
+    other_trees: list = field(default_factory=list)
+    tree_seed: int = 0
 
 
 def machine_info() -> dict:
@@ -796,7 +802,7 @@ def run_calibration(specs: tuple[CalibrationScene, ...], work: Path, *, mocap_di
 def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...] | None = None,
               mocap_dir: str | Path | None = None, work_dir: str | Path | None = None,
               readme: str | Path | None = None, tree_config: TreeConfig = TreeConfig(),
-              workers: int = 2, progress: Progress | None = None) -> BenchResult:
+              workers: int = 2, tree_seeds: int = 1, progress: Progress | None = None) -> BenchResult:
     """Run the benchmark suite and the Figure 4 experiment; write the report.
 
     Parameters
@@ -820,6 +826,9 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
     workers : int
         Processes for the Figure 4 tracking (the suite itself runs in this process, so its
         timings are not shared with other work of the bench).
+    tree_seeds : int
+        Trees to track the suite with: the one of ``tree_config``, and as many more less one
+        clustered from the seeds after its (how much the numbers owe to one tree's clusters).
     progress : callable (stage, done, total), optional
     """
     from .cache import cache_dir
@@ -878,6 +887,19 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
                   on_frame=tick)
         live.append(poses)
     wall["track_live"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    other_trees = []
+    for seed in range(tree_config.seed + 1, tree_config.seed + max(tree_seeds, 1)):
+        other = dataclasses.replace(tree_config, seed=seed)
+        runs = []
+        for spec, scene in zip(scenes, rendered):
+            poses = work / "runs" / spec.name / f"poses_tree{seed}.jsonl"
+            tick = (lambda r, s=spec.name, n=scene.n_frames, k=seed: progress(f"track {s}, tree seed {k}",
+                                                                              r.frame + 1, n)) if progress else None
+            run_track(_scene_job(spec, scene, poses, mocap_dir=mocap_dir, tree_config=other), on_frame=tick)
+            runs.append(poses)
+        other_trees.append((seed, _overall(runs, rendered)))
+    wall["other_trees"] = time.perf_counter() - t0
     peak = {"bench": _peak_mb()}
 
     fig4: dict = {}
@@ -904,7 +926,8 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
         timing = timing_table({k: [v for r in results for v in r.ms[k].tolist() if math.isfinite(v)]
                                for k in ("capture", "pose", "total")})
     result = BenchResult(results, overall, timing, fig4, peak, machine_info(), wall, quick,
-                         {b: info for b, (_, info) in trees.items()}, live_metrics, calibration)
+                         {b: info for b, (_, info) in trees.items()}, live_metrics, calibration, other_trees,
+                         tree_config.seed)
     t0 = time.perf_counter()
     wall["total"] = time.perf_counter() - t_start  # before the report: it goes into it
     write_report(result, out)
@@ -1037,6 +1060,15 @@ def _targets(result: BenchResult) -> list[str]:
                    f"lost {_f(100 * b.lost)}%, accel err {_f(b.accel_mm, '.1f')} mm/f² (the table, a video's "
                    f"default `--lag {FILE_LAG_S:g}`: {_f(a.mpjpe_mm)}, {_f(a.pa_mpjpe_mm)}, "
                    f"{_f(a.error_2d_px, '.1f')}, {_f(100 * a.lost)}%, {_f(a.accel_mm, '.1f')})")
+    if result.other_trees and result.overall is not None:
+        seeds = [result.tree_seed] + [k for k, _ in result.other_trees]
+        every = [result.overall] + [m for _, m in result.other_trees]
+        out.append(f"the same scenes tracked with trees clustered from other seeds (`TreeConfig.seed` "
+                   f"{', '.join(str(k) for k in seeds[1:])}; the table's is {seeds[0]}): MPJPE "
+                   f"{' / '.join(_f(m.mpjpe_mm) for m in every[1:])} mm, PA "
+                   f"{' / '.join(_f(m.pa_mpjpe_mm) for m in every[1:])}, lost "
+                   f"{' / '.join(_f(100 * m.lost) for m in every[1:])}%; over the {len(every)} trees MPJPE "
+                   f"{_f(float(np.mean([m.mpjpe_mm for m in every])))} mm on average")
     for r in result.scenes:
         if r.metrics.recovery_frames is not None:
             ok = r.metrics.recovery_frames <= 5
@@ -1205,6 +1237,7 @@ def _results_json(result: BenchResult) -> dict:
                                        for v in r.frame_error_m.tolist()]} for r in result.scenes],
         "figure4": result.figure4,
         "calibration": result.calibration,
+        "other_trees": [{"tree_seed": k, **m.as_dict()} for k, m in result.other_trees],
         "thresholds": {"lost_m": ev.LOST_M, "recovered_m": ev.RECOVERED_M, "pck_fraction": ev.PCK_FRACTION,
                        "fig4_success_m": FIG4_SUCCESS_M, "fig4_success_fraction": FIG4_SUCCESS_FRACTION,
                        "fig4_lost_m": FIG4_LOST_M, "fig4_fail_fraction": FIG4_FAIL_FRACTION, "fig4_tail": FIG4_TAIL},

@@ -492,6 +492,9 @@ def bench(
                                           help="README.md to refresh (default: ./README.md unless --quick)."),
     work: Optional[Path] = typer.Option(None, "--work", help="Scene and tracking folder (default: <cache>/bench)."),
     workers: int = typer.Option(2, "--workers", min=1, help="Processes for the Figure 4 runs."),
+    tree_seeds: int = typer.Option(1, "--tree-seeds", min=1,
+                                   help="Track the scenes with this many trees (seeds 0, 1, ...): how much "
+                                        "the numbers owe to one tree's clusters."),
 ) -> None:
     """Benchmark accuracy and speed on synthetic scenes; write the report and the README table."""
     from rich.table import Table
@@ -503,7 +506,7 @@ def bench(
         readme = Path("README.md")
     with _Bars() as bars:
         result = run_bench(out, quick=quick, only=names, mocap_dir=mocap, work_dir=work, readme=readme,
-                           workers=workers, progress=bars)
+                           workers=workers, tree_seeds=tree_seeds, progress=bars)
     t = Table(title=f"treemocap bench ({result.wall_s['total'] / 60:.1f} min)")
     for col in SCENE_COLUMNS:
         t.add_column(col, justify="left" if col in ("scene", "source", "body / tracked") else "right")

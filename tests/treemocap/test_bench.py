@@ -207,7 +207,7 @@ def test_quick_bench_writes_the_report(tiny_mocap, tmp_path):
     stages = set()
     result = bench.run_bench(tmp_path / "report", quick=True, mocap_dir=tiny_mocap, work_dir=tmp_path / "work",
                              readme=readme, tree_config=TreeConfig(thresholds=(0.02, 0.012, 0.005)),
-                             workers=1, progress=lambda s, d, n: stages.add(s))
+                             workers=1, tree_seeds=2, progress=lambda s, d, n: stages.add(s))
     out = tmp_path / "report"
     for name in ("index.html", "report.md", "results.json", "joint_error.png", "error_over_time.png",
                  "timing.png", "figure4.png"):
@@ -235,6 +235,10 @@ def test_quick_bench_writes_the_report(tiny_mocap, tmp_path):
     assert data["overall_lag_s"] == FILE_LAG_S and data["live"]["lag_s"] == 0.0
     assert data["live"]["frames"] == data["overall"]["frames"]
     assert "`track --lag 0`" in text
+    # the scenes again with the tree clustered from the next seed, beside the table's
+    (other,) = data["other_trees"]
+    assert other["tree_seed"] == 1 and other["frames"] == data["overall"]["frames"]
+    assert "track quick_turn, tree seed 1" in stages and "`TreeConfig.seed` 1; the table's is 0" in text
     # the camera fit on a scene seen from 2 m, 20 degrees down: the pitch given the height; at
     # one distance the height is taken, not told
     (cal,) = data["calibration"]

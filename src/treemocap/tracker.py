@@ -30,7 +30,6 @@ from typing import Callable
 import cv2
 import numba
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .body import PARTS, get_body, neutral_pose
 from .camera import DEFAULT_HEIGHT_M, Camera, CameraFit, LevelView, fit_camera, placed, top_heights
@@ -394,6 +393,29 @@ def _turn_about_y(angle: float) -> np.ndarray:
     """(3, 3) rotation about world +y by ``angle`` radians (+z turns towards +x)."""
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _shortest_turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation turning direction ``a`` (3,) onto ``b`` (3,) about their common normal:
+    scipy's ``Rotation.align_vectors`` for one pair, in scalar arithmetic at a tenth of its
+    cost (a frame turns up to six segments)."""
+    ax, ay, az = (float(v) for v in a)
+    bx, by, bz = (float(v) for v in b)
+    na, nb = math.sqrt(ax * ax + ay * ay + az * az), math.sqrt(bx * bx + by * by + bz * bz)
+    ax, ay, az, bx, by, bz = ax / na, ay / na, az / na, bx / nb, by / nb, bz / nb
+    kx, ky, kz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx  # sin(angle) times the axis
+    c = ax * bx + ay * by + az * bz
+    if kx * kx + ky * ky + kz * kz < 1e-24:
+        if c > 0.0:
+            return np.eye(3)
+        # opposite: a half turn about an axis normal to a
+        n = np.cross([ax, ay, az], [1.0, 0.0, 0.0] if abs(ax) < 0.9 else [0.0, 1.0, 0.0])
+        n /= np.linalg.norm(n)
+        return 2.0 * np.outer(n, n) - np.eye(3)
+    f = 1.0 / (1.0 + c)  # (1 - cos) / sin^2
+    return np.array([[c + f * kx * kx, f * kx * ky - kz, f * kx * kz + ky],
+                     [f * kx * ky + kz, c + f * ky * ky, f * ky * kz - kx],
+                     [f * kx * kz - ky, f * ky * kz + kx, c + f * kz * kz]])
 
 
 def _forward_yaw(joints: np.ndarray) -> np.ndarray:
@@ -1274,7 +1296,7 @@ class Tracker:
             if vertical2 <= 0.0:
                 continue
             new = across * across_dir + depth * d + math.copysign(math.sqrt(vertical2), seg[1]) * up
-            turned = Rotation.align_vectors(new[None], (pos[ib] - pos[ia])[None])[0].as_matrix()
+            turned = _shortest_turn(pos[ib] - pos[ia], new)
             out[angle_slice(a)] = matrix_to_euler_zyx(rot[PARENTS[ia]].T @ turned @ rot[ia])
             # the part below the joint turns with it
             rot[below] = turned @ rot[below]

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from treemocap.body import get_body
@@ -1439,3 +1439,21 @@ def test_a_subject_standing_upright_is_not_reported_leaning_like_the_trees_poses
     (rel, depth), (rel_tree, depth_tree) = errors(TrackerConfig()), errors(IN_TREE)
     assert rel < 0.8 * rel_tree, (rel, rel_tree)
     assert depth < 0.8 * depth_tree, (depth, depth_tree)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6))
+def test_shortest_turn_turns_one_direction_onto_another_as_scipy_does(v):
+    from scipy.spatial.transform import Rotation
+
+    from treemocap.tracker import _shortest_turn
+
+    a, b = np.array(v[:3]), np.array(v[3:])
+    assume(np.linalg.norm(a) > 1e-3 and np.linalg.norm(b) > 1e-3)
+    ua, ub = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    R = _shortest_turn(a, b)
+    np.testing.assert_allclose(R @ ua, ub, atol=1e-9)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    if ua @ ub > -0.999:  # about the common normal, the least turn: scipy's (opposite: any normal axis)
+        np.testing.assert_allclose(R, Rotation.align_vectors(b[None], a[None])[0].as_matrix(), atol=1e-7)

@@ -43,7 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .skeleton import INDEX, N_POINTS, NAMES, POSE_DIM, Skeleton, angle_slice, forward_kinematics
+from .skeleton import (INDEX, N_POINTS, NAMES, PARENTS, POSE_DIM, Skeleton, angle_slice, euler_zyx_to_matrix,
+                       forward_kinematics, matrix_to_euler_zyx, stance_tilt)
 
 #: Body parts; the label of a part is its index + 1 (0 = background).
 PARTS: tuple[str, ...] = (
@@ -294,6 +295,35 @@ def neutral_pose(*, root_height_m: float = 0.0, arm_down_deg: float = 0.0) -> np
     a = math.radians(arm_down_deg)
     pose[angle_slice("LeftArm")][0] = -a
     pose[angle_slice("RightArm")][0] = a
+    return pose
+
+
+def standing_pose(skeleton: Skeleton, *, arm_down_deg: float = 0.0) -> np.ndarray:
+    """How people stand: :func:`neutral_pose` with the ankles under the root.
+
+    Both thighs are turned back by :func:`treemocap.skeleton.stance_tilt`, the feet kept level.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    arm_down_deg : float
+        As for :func:`neutral_pose`.
+
+    Returns
+    -------
+    (78,) float64 ndarray, the root at the origin (the soles slightly below ``-root_height_m``).
+    """
+    pose = neutral_pose(arm_down_deg=arm_down_deg)
+    _, rot = forward_kinematics(skeleton, pose)
+    tilt = stance_tilt(skeleton)
+    c, s = math.cos(tilt), math.sin(tilt)
+    back = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])  # about x, the feet towards -z
+    for side in ("Left", "Right"):
+        up, foot = INDEX[f"{side}UpLeg"], INDEX[f"{side}Foot"]
+        thigh = back @ rot[up]
+        pose[angle_slice(f"{side}UpLeg")] = matrix_to_euler_zyx(rot[PARENTS[up]].T @ thigh)
+        shin = thigh @ euler_zyx_to_matrix(pose[angle_slice(f"{side}Leg")])
+        pose[angle_slice(f"{side}Foot")] = matrix_to_euler_zyx(shin.T @ rot[foot])  # the foot kept level
     return pose
 
 

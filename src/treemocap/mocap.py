@@ -60,7 +60,7 @@ CONSTANT_CHANNEL_DEG = 1e-6
 GRID_CHANNELS = 4
 GRID_BUCKETS = 1 << 20
 #: Bump when the database build changes, so cached databases are rebuilt.
-CODE_VERSION = 1
+CODE_VERSION = 2
 #: Format version of the cached ``.npz``.
 CACHE_VERSION = 1
 

@@ -4,10 +4,11 @@ Convention
 ----------
 A motion is a list of keyframes over named degrees of freedom (``DOFS``), each measured
 from the neutral standing pose of :func:`neutral_pose` (arms down along the body, legs
-straight below the hips): angles in degrees, root offsets in metres in the subject's own
-frame (``right`` = towards the subject's right, ``fwd`` = where the subject faces). The
-CMU zero pose is a T-pose with the legs splayed, so the neutral Z angles of the arms and
-upper legs are computed from the skeleton's bone directions. Between keyframes every dof
+straight, the ankles under the root as people stand: :func:`treemocap.skeleton.stance_tilt`):
+angles in degrees, root offsets in metres in the subject's own frame (``right`` = towards
+the subject's right, ``fwd`` = where the subject faces). The CMU zero pose is a T-pose with
+the legs splayed, so the neutral Z angles of the arms and upper legs are computed from the
+skeleton's bone directions. Between keyframes every dof
 follows a minimum-jerk curve ``10s^3 - 15s^4 + 6s^5``.
 
 Signs, checked with forward kinematics on the CMU skeleton: ``*_side`` raises an arm
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .skeleton import (INDEX, POSE_DIM, Skeleton, angle_slice, euler_zyx_to_matrix,
-                       joint_positions, matrix_to_euler_zyx)
+                       joint_positions, matrix_to_euler_zyx, stance_tilt)
 
 #: Degrees of freedom of a keyframe, from the neutral pose (metres for ``right``/``fwd``).
 DOFS: tuple[str, ...] = (
@@ -146,6 +147,7 @@ def dofs_to_poses(skeleton: Skeleton, dofs: np.ndarray, *, yaw: float = 0.0,
     r = np.radians(d)
     col = {n: r[:, i] for n, i in _D.items()}
     neutral = _neutral_angles(skeleton)
+    tilt = stance_tilt(skeleton)  # the neutral stance's thighs, back from vertical
     f = d.shape[0]
     p = np.zeros((f, POSE_DIM))
 
@@ -176,10 +178,10 @@ def dofs_to_poses(skeleton: Skeleton, dofs: np.ndarray, *, yaw: float = 0.0,
         # sagittal plane: hip = Rz(abd) Rx(-flex) Rz(n); knee and ankle Rz(-n) Rx(a) Rz(n).
         zero = np.zeros(f)
         straight = euler_zyx_to_matrix(np.array([neutral[up], 0.0, 0.0]))
-        hip = euler_zyx_to_matrix(np.stack([sign * col[f"{side}_abd"], zero,
-                                            -col[f"{side}_hip"]], axis=1)) @ straight
+        flex = col[f"{side}_hip"] - tilt
+        hip = euler_zyx_to_matrix(np.stack([sign * col[f"{side}_abd"], zero, -flex], axis=1)) @ straight
         p[:, angle_slice(up)] = matrix_to_euler_zyx(hip)
-        flat = -(col["pitch"] - col[f"{side}_hip"] + col[f"{side}_knee"])
+        flat = -(col["pitch"] - flex + col[f"{side}_knee"])
         for joint, angle in ((leg, col[f"{side}_knee"]), (foot, flat)):
             bend = euler_zyx_to_matrix(np.stack([zero, zero, angle], axis=1))
             p[:, angle_slice(joint)] = matrix_to_euler_zyx(straight.T @ bend @ straight)

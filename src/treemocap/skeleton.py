@@ -157,6 +157,23 @@ class Skeleton:
         return Skeleton(self.offsets * float(factor))
 
 
+def stance_tilt(skeleton: Skeleton) -> float:
+    """Radians to turn straight vertical legs back (about the root's x axis) so that the
+    ankles lie under the root.
+
+    The CMU root lies behind the hip joints, so vertical legs put the ankles that far before
+    it (5 cm for a 1.70 m body); people standing still have them under it (the mocap's
+    standing-still frames: the ankles 0.5 cm behind the root at the median, the quartiles
+    6 cm behind and 3 cm before).
+    """
+    off = skeleton.offsets
+    sides = (("LHipJoint", "Left"), ("RHipJoint", "Right"))
+    forward = np.mean([off[INDEX[h], 2] + off[INDEX[f"{s}UpLeg"], 2] for h, s in sides])
+    leg = np.mean([np.linalg.norm(off[INDEX[f"{s}Leg"]]) + np.linalg.norm(off[INDEX[f"{s}Foot"]])
+                   for _, s in sides])
+    return float(np.arcsin(np.clip(forward / leg, -1.0, 1.0))) if leg > 0 else 0.0
+
+
 def euler_zyx_to_matrix(angles: np.ndarray) -> np.ndarray:
     """Rotation matrices from BVH Z-Y-X Euler angles.
 

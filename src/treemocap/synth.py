@@ -67,7 +67,7 @@ CAMERA_FILE = "camera.json"
 TRUTH_FILE = "truth.jsonl"
 MASKS_DIR = "masks"
 SCENE_FILE = "scene.json"
-SCENE_VERSION = 3
+SCENE_VERSION = 4
 
 #: A 1.70 m man (JIS L4004).
 DEFAULT_BODY = "M02"

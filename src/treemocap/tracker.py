@@ -31,7 +31,7 @@ import cv2
 import numba
 import numpy as np
 
-from .body import PARTS, get_body, neutral_pose
+from .body import PARTS, get_body, neutral_pose, standing_pose
 from .camera import DEFAULT_HEIGHT_M, Camera, CameraFit, LevelView, fit_camera, placed, top_heights
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_coverage, render_labels, render_silhouettes
@@ -80,8 +80,10 @@ _OWN, _MOVED = _part_bits_to_joints()
 
 #: Largest say, metres, of the chosen pose's own lowest point before/behind its root in the
 #: depth estimate, beyond that of a body standing at the tracked heading
-#: (:func:`contact_by_heading`, ``CONTACT_HEADINGS`` headings). Small: which pose a frontal
-#: silhouette shows tells little of where the toes are before the pelvis.
+#: (:func:`contact_by_heading`, ``CONTACT_HEADINGS`` headings), for a subject who walks or
+#: does not stand (a stride, a crouch); a subject standing (:meth:`Tracker._standing`) has
+#: the standing body's: which pose a silhouette shows tells little of where the toes are
+#: before the pelvis, and given that say the scripted standing scenes read 4-11 cm near.
 CONTACT_DEPTH_M = 0.06
 CONTACT_HEADINGS = 16
 #: Usable frames over which the subject's size factor is measured before it is frozen.
@@ -398,20 +400,18 @@ def _turn_about_y(angle: float) -> np.ndarray:
 def _shortest_turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(3, 3) rotation turning direction ``a`` (3,) onto ``b`` (3,) about their common normal:
     scipy's ``Rotation.align_vectors`` for one pair, in scalar arithmetic at a tenth of its
-    cost (a frame turns up to six segments)."""
+    cost (a frame turns up to six segments). Directions within 25 degrees of opposite are
+    turned by a half turn about a normal of ``a``, then onto ``b``."""
     ax, ay, az = (float(v) for v in a)
     bx, by, bz = (float(v) for v in b)
     na, nb = math.sqrt(ax * ax + ay * ay + az * az), math.sqrt(bx * bx + by * by + bz * bz)
     ax, ay, az, bx, by, bz = ax / na, ay / na, az / na, bx / nb, by / nb, bz / nb
-    kx, ky, kz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx  # sin(angle) times the axis
     c = ax * bx + ay * by + az * bz
-    if kx * kx + ky * ky + kz * kz < 1e-24:
-        if c > 0.0:
-            return np.eye(3)
-        # opposite: a half turn about an axis normal to a
+    if c < -0.9:
         n = np.cross([ax, ay, az], [1.0, 0.0, 0.0] if abs(ax) < 0.9 else [0.0, 1.0, 0.0])
         n /= np.linalg.norm(n)
-        return 2.0 * np.outer(n, n) - np.eye(3)
+        return _shortest_turn(np.array([-ax, -ay, -az]), np.array([bx, by, bz])) @ (2.0 * np.outer(n, n) - np.eye(3))
+    kx, ky, kz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx  # sin(angle) times the axis
     f = 1.0 / (1.0 + c)  # (1 - cos) / sin^2
     return np.array([[c + f * kx * kx, f * kx * ky - kz, f * kx * kz + ky],
                      [f * kx * ky + kz, c + f * ky * ky, f * ky * kz - kx],
@@ -507,6 +507,7 @@ class Tracker:
         self._z0 = float(self.cam.world_to_camera(self._anchor)[2])
         self._g0 = self.cam.project(self._anchor)
         self._contact_offset = np.zeros(3)  # lowest point of the last pose relative to its root column
+        self._contact_say = CONTACT_DEPTH_M  # how far it may move the depth from a standing body's
         self._depth: float | None = None  # camera depth of the subject's ground point, m
         self._readings: dict[int, tuple[float, float]] = {}  # frame: clock time, depth reading (:meth:`_relock`)
         self._frame = 0
@@ -544,7 +545,7 @@ class Tracker:
         self._risen: list[float] = []  # heights of the last frames in a row with planted feet dropped
         self._feet_row: float | None = None  # image row of the feet when last read (see _measure_scale)
         self._body = get_body(tree.body_id)
-        rest, rest_rot = forward_kinematics(self._body.skeleton, neutral_pose()[None])
+        rest, rest_rot = forward_kinematics(self._body.skeleton, standing_pose(self._body.skeleton)[None])
         self._rest_rotations = rest_rot[0]  # (30, 3, 3) the standing pose's, facing +z
         self._rest_positions = rest[0]  # (30, 3) its joints, metres
         # (30,) bool per segment of UPRIGHT_SEGMENTS: the joints its turning joint moves
@@ -594,7 +595,8 @@ class Tracker:
 
         Depth comes from the lowest pixel (the body's lowest point on the ground) minus the
         lowest point's offset from the root: that of a body standing at the tracked heading,
-        moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's; and from the top
+        moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's where the subject
+        does not stand still upright; and from the top
         pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
         :func:`fuse_depths`; which of them count is :meth:`_feet_and_top`'s. With no top to
         range on, :meth:`_size_depth` tells, over the whole range of depths on a fresh track.
@@ -662,13 +664,15 @@ class Tracker:
         hand).
         """
         self._hand_top = False  # whether a fresh track's top reading takes the top for a raised hand
-        offset = self._contact_offset
         # how far the lowest point lies before or behind the root is what silhouettes tell
-        # worst (a stride seen from the front); bound its say in the depth
+        # worst (the toes' place seen from the front): the standing body's at the tracked
+        # heading, moved at most ``_contact_say`` towards the pose's; the pose's own across
+        # the line of sight
         view = self._view
-        along = float(offset @ view)
+        along = float(self._contact_offset @ view)
         typical = self._typical_contact()
-        offset = offset + (np.clip(along, typical - CONTACT_DEPTH_M, typical + CONTACT_DEPTH_M) - along) * view
+        say = self._contact_say
+        offset = self._contact_offset + (np.clip(along, typical - say, typical + say) - along) * view
         at_side = self._level.at_side(mask)
         from_feet = None
         if self._above_bottom(foot):
@@ -1182,6 +1186,7 @@ class Tracker:
         contact = self.tree.contact[pose_i].astype(np.float64) - self.tree.poses[pose_i, :3]
         contact[1] = 0.0
         self._contact_offset = scale * (rot @ contact)
+        self._contact_say = 0.0 if self._standing(self.tree.poses[pose_i], off, scale) else CONTACT_DEPTH_M
         self._top_height = scale * self._node_top_height(node, off) if self._head_on_top[pose_i] else None
         self._depth = self._prev_depth
         refined = self.ground_position(mask)
@@ -1235,7 +1240,7 @@ class Tracker:
             return pose, joints
         from .mocap import heading
 
-        rest = neutral_pose()
+        rest = standing_pose(self._body.skeleton)
         _, rot = forward_kinematics(self._body.skeleton, pose)
         turn = _turn_about_y(float(heading(pose[None])[0]))
         out = pose.copy()
@@ -2169,7 +2174,7 @@ def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0, *,
     -------
     (H, W) bool ndarray, or (N, H, W) for an array ``turn``.
     """
-    from .body import neutral_pose, put_on_floor
+    from .body import put_on_floor
     from .mocap import heading, set_heading
     from .render import render_silhouettes
 
@@ -2178,7 +2183,7 @@ def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0, *,
         anchor = np.asarray(ground, np.float64)
         facing = yaw_to_camera(cam, anchor)
     turns = np.atleast_1d(np.asarray(turn, np.float64))
-    pose = neutral_pose(arm_down_deg=70.0)
+    pose = standing_pose(body.skeleton, arm_down_deg=70.0)
     pose[0], pose[2] = anchor[0], anchor[2]
     poses = np.repeat(pose[None], turns.size, axis=0)
     poses = put_on_floor(body, set_heading(poses, heading(poses) + facing + turns), per_frame=True)

@@ -35,15 +35,19 @@ def test_grounded_and_neutral_at_both_ends(name):
         assert ev_name in MOTIONS and 0 < t0 < t1 <= duration
 
 
-def test_neutral_pose_has_arms_down_and_legs_straight():
+def test_neutral_pose_has_arms_down_legs_straight_and_ankles_under_the_root():
     pos = _pos(neutral_pose(SK)[None])[0]
+    root = pos[INDEX["Hips"]]
     for side in ("Left", "Right"):
         shoulder, elbow, wrist = (pos[INDEX[f"{side}{j}"]] for j in ("Arm", "ForeArm", "Hand"))
         assert wrist[1] < elbow[1] < shoulder[1] - 0.2
         assert abs(wrist[0] - shoulder[0]) < 0.1  # along the body, not out in a T
-        hip, knee, ankle = (pos[INDEX[f"{side}{j}"]] for j in ("UpLeg", "Leg", "Foot"))
-        np.testing.assert_allclose(knee[[0, 2]], hip[[0, 2]], atol=1e-6)
-        np.testing.assert_allclose(ankle[[0, 2]], hip[[0, 2]], atol=1e-6)
+        hip, knee, ankle, ball = (pos[INDEX[f"{side}{j}"]] for j in ("UpLeg", "Leg", "Foot", "ToeBase"))
+        assert hip[2] > root[2] + 0.03  # the CMU root lies behind the hip joints
+        np.testing.assert_allclose(ankle[2], root[2], atol=1e-6)  # as people stand
+        np.testing.assert_allclose(ankle[0], hip[0], atol=1e-6)  # no sideways splay
+        np.testing.assert_allclose(knee, 0.5 * (hip + ankle), atol=0.02)  # straight
+        assert ball[1] == pytest.approx(pos[INDEX[f"{side}ToeEnd"], 1], abs=1e-6)  # the foot level
 
 
 def _at(name, **kw):

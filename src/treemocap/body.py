@@ -311,7 +311,8 @@ def standing_pose(skeleton: Skeleton, *, arm_down_deg: float = 0.0) -> np.ndarra
 
     Returns
     -------
-    (78,) float64 ndarray, the root at the origin (the soles slightly below ``-root_height_m``).
+    (78,) float64 ndarray, the root at the origin (the soles 2 mm above ``-root_height_m``
+    for 1.70 m: the turned legs reach less far down).
     """
     pose = neutral_pose(arm_down_deg=arm_down_deg)
     _, rot = forward_kinematics(skeleton, pose)

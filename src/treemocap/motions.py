@@ -8,8 +8,8 @@ straight, the ankles under the root as people stand: :func:`treemocap.skeleton.s
 angles in degrees, root offsets in metres in the subject's own frame (``right`` = towards
 the subject's right, ``fwd`` = where the subject faces). The CMU zero pose is a T-pose with
 the legs splayed, so the neutral Z angles of the arms and upper legs are computed from the
-skeleton's bone directions. Between keyframes every dof
-follows a minimum-jerk curve ``10s^3 - 15s^4 + 6s^5``.
+skeleton's bone directions. Between keyframes every dof follows a minimum-jerk curve
+``10s^3 - 15s^4 + 6s^5``.
 
 Signs, checked with forward kinematics on the CMU skeleton: ``*_side`` raises an arm
 sideways (90 = horizontal, 180 = straight up); ``*_fwd`` swings it forwards (90 =

@@ -545,7 +545,8 @@ class Tracker:
         self._risen: list[float] = []  # heights of the last frames in a row with planted feet dropped
         self._feet_row: float | None = None  # image row of the feet when last read (see _measure_scale)
         self._body = get_body(tree.body_id)
-        rest, rest_rot = forward_kinematics(self._body.skeleton, standing_pose(self._body.skeleton)[None])
+        self._rest_pose = standing_pose(self._body.skeleton)  # (78,) at the origin, facing +z
+        rest, rest_rot = forward_kinematics(self._body.skeleton, self._rest_pose[None])
         self._rest_rotations = rest_rot[0]  # (30, 3, 3) the standing pose's, facing +z
         self._rest_positions = rest[0]  # (30, 3) its joints, metres
         # (30,) bool per segment of UPRIGHT_SEGMENTS: the joints its turning joint moves
@@ -1136,7 +1137,8 @@ class Tracker:
 
     @property
     def _size_settled(self) -> bool:
-        """Whether the size factor is frozen: measured over ``SCALE_FRAMES`` frames, or not measured at all."""
+        """Whether the size factor no longer changes as a new track's does: gauged on
+        ``SCALE_FRAMES`` frames (any, a hand over the head too), or never gauged."""
         return not self.config.adapt_scale or self._model_height is None or len(self._seen_heights) >= SCALE_FRAMES
 
     @property
@@ -1240,7 +1242,7 @@ class Tracker:
             return pose, joints
         from .mocap import heading
 
-        rest = standing_pose(self._body.skeleton)
+        rest = self._rest_pose
         _, rot = forward_kinematics(self._body.skeleton, pose)
         turn = _turn_about_y(float(heading(pose[None])[0]))
         out = pose.copy()

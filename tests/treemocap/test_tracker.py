@@ -96,7 +96,7 @@ def test_occluded_mask_maps_parts_to_joints():
 
 @pytest.mark.parametrize("roll", [0.0, 8.0])
 def test_estimate_height(roll):
-    from treemocap.body import neutral_pose, put_on_floor
+    from treemocap.body import neutral_pose
 
     cam = rolled_camera(default_camera(), roll)
     for bid, x in (("M10", 0.4), ("C03", -0.3), ("W01", 0.0)):
@@ -129,7 +129,7 @@ def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
     it walks, the twin (its back to the camera) is reported. Slower, stepping sideways, or
     away and then back (the depth's jitter), the front the track predicts (the camera, on a
     fresh track) stands."""
-    from treemocap.body import neutral_pose, put_on_floor
+    from treemocap.body import neutral_pose
     from treemocap.evaluate import facing
     from treemocap.tracker import WALK_FACING_SPEED_M_S, WALK_FACING_WINDOW_S, FrameResult
 
@@ -162,7 +162,7 @@ def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
 
 
 def test_view_twin_has_the_same_silhouette_and_faces_the_other_way(shared_mocap):
-    from treemocap.body import neutral_pose, put_on_floor
+    from treemocap.body import neutral_pose
     from treemocap.evaluate import facing
     from treemocap.mocap import set_heading
     from treemocap.tracker import view_twin
@@ -203,7 +203,7 @@ def test_fuse_depths_trusts_the_feet_when_the_readings_disagree():
 
 def test_scale_of_a_small_subject_is_measured(small_tree, shared_mocap):
     """A child tracked with the adult tree gets its size factor from its standing height."""
-    from treemocap.body import neutral_pose, put_on_floor
+    from treemocap.body import neutral_pose
 
     child = get_body("C05")
     p = neutral_pose(arm_down_deg=70.0)
@@ -1117,7 +1117,7 @@ def test_feet_that_agree_with_the_top_are_read_where_legs_were_lost_frame_after_
 
 
 def _standing_at(body, cam, places):
-    from treemocap.body import neutral_pose, put_on_floor
+    from treemocap.body import neutral_pose
     from treemocap.mocap import heading, set_heading
 
     poses = np.repeat(neutral_pose(arm_down_deg=70.0)[None], len(places), axis=0)

@@ -877,28 +877,24 @@ def run_bench(out_dir: str | Path, *, quick: bool = False, only: tuple[str, ...]
         results.append(res)
         log.info("%s: %s", spec.name, ev.metrics_line(res.metrics))
     wall["track"] = time.perf_counter() - t0
+    def track_again(file: str, stage: str, **job) -> list[Path]:
+        """Every scene tracked once more into ``runs/<scene>/<file>``; its POSES.jsonl files."""
+        out = []
+        for spec, scene in zip(scenes, rendered):
+            poses = work / "runs" / spec.name / file
+            tick = (lambda r, s=spec.name, n=scene.n_frames: progress(f"track {s}{stage}", r.frame + 1, n)) \
+                if progress else None
+            run_track(_scene_job(spec, scene, poses, mocap_dir=mocap_dir, **job), on_frame=tick)
+            out.append(poses)
+        return out
+
     t0 = time.perf_counter()
-    live = []
-    for spec, scene in zip(scenes, rendered):
-        poses = work / "runs" / spec.name / "poses_live.jsonl"
-        tick = (lambda r, s=spec.name, n=scene.n_frames: progress(f"track {s} --lag 0", r.frame + 1, n)) \
-            if progress else None
-        run_track(_scene_job(spec, scene, poses, mocap_dir=mocap_dir, tree_config=tree_config, lag_s=LIVE_LAG_S),
-                  on_frame=tick)
-        live.append(poses)
+    live = track_again("poses_live.jsonl", " --lag 0", tree_config=tree_config, lag_s=LIVE_LAG_S)
     wall["track_live"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    other_trees = []
-    for seed in range(tree_config.seed + 1, tree_config.seed + max(tree_seeds, 1)):
-        other = dataclasses.replace(tree_config, seed=seed)
-        runs = []
-        for spec, scene in zip(scenes, rendered):
-            poses = work / "runs" / spec.name / f"poses_tree{seed}.jsonl"
-            tick = (lambda r, s=spec.name, n=scene.n_frames, k=seed: progress(f"track {s}, tree seed {k}",
-                                                                              r.frame + 1, n)) if progress else None
-            run_track(_scene_job(spec, scene, poses, mocap_dir=mocap_dir, tree_config=other), on_frame=tick)
-            runs.append(poses)
-        other_trees.append((seed, _overall(runs, rendered)))
+    other_trees = [(seed, _overall(track_again(f"poses_tree{seed}.jsonl", f", tree seed {seed}",
+                                               tree_config=dataclasses.replace(tree_config, seed=seed)), rendered))
+                   for seed in range(tree_config.seed + 1, tree_config.seed + max(tree_seeds, 1))]
     wall["other_trees"] = time.perf_counter() - t0
     peak = {"bench": _peak_mb()}
 

@@ -147,10 +147,8 @@ TOP_MIN_RISE_M = 0.15
 TOP_RANGE_RISE_M = 0.5
 #: Only a pose whose wrists are this far below the head centre has the head on top.
 HANDS_BELOW_HEAD_M = 0.1
-#: Depth readings from the feet and from the top agree within this many metres; where they
-#: do, the feet's counts for this much.
+#: Depth readings from the feet and from the top agree within this many metres.
 DEPTH_AGREEMENT_M = 0.25
-FEET_WEIGHT = 0.5
 #: How far the pose's top point may lie from the subject's top, metres (hair, a lean the
 #: silhouette does not show): the top's depth reading is good to this over its height
 #: above the camera, times the depth. Feet read further than the top by more than that
@@ -597,10 +595,12 @@ class Tracker:
         Depth comes from the lowest pixel (the body's lowest point on the ground) minus the
         lowest point's offset from the root: that of a body standing at the tracked heading,
         moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's where the subject
-        does not stand still upright; and from the top
-        pixel with the height of the pose's top point (:meth:`_top_depth`), fused by
-        :func:`fuse_depths`; which of them count is :meth:`_feet_and_top`'s. With no top to
-        range on, :meth:`_size_depth` tells, over the whole range of depths on a fresh track.
+        does not stand still upright; where no feet are read, from the top pixel with the
+        height of the pose's top point (:meth:`_top_depth`); which of them count is
+        :meth:`_feet_and_top`'s. The top checks the feet but is not averaged with them: the
+        database's poses stand lower than people (bent knees, a forward lean), so a pose's
+        top reads a standing subject near. With no top to range on,
+        :meth:`_size_depth` tells, over the whole range of depths on a fresh track.
         A silhouette that runs out of the picture's bottom reads no further than
         :meth:`_below_bottom`. The held depth follows the readings (:meth:`_held_depth`);
         when nothing can be read the last depth is kept. The lateral position is the
@@ -627,7 +627,7 @@ class Tracker:
             size = self._size_depth(mask, u_med, self._depth)
             if size is not None and abs(math.log(from_top / size)) > math.log(TOP_SIZE_AGREEMENT):
                 from_top, sized = size, True
-        depth = fuse_depths(from_feet, from_top)
+        depth = from_top if from_feet is None else from_feet
         far = self._below_bottom(foot) if from_feet is None else math.inf
         if depth is not None and depth > far:
             # legs that run out of the picture's bottom stand nearer than the floor seen
@@ -2309,22 +2309,6 @@ def _submesh(body, triangles: np.ndarray):
                    normals_local=body.normals_local[used],
                    triangles=inverse.reshape(tris.shape).astype(body.triangles.dtype),
                    triangle_part=body.triangle_part[triangles])
-
-
-def fuse_depths(from_feet: float | None, from_top: float | None) -> float | None:
-    """One camera depth, metres, from the feet's and the top's estimates (either may be None).
-
-    The feet's reading does not depend on the subject's size or on which body part is on
-    top (a hand raised faster than the pose estimate follows reads as much nearer), so where
-    the two disagree by more than ``DEPTH_AGREEMENT_M`` it is taken alone; where they agree
-    it counts for ``FEET_WEIGHT``. The top's alone serves where the feet are not seen (cut
-    off by the image's bottom edge).
-    """
-    if from_feet is None or from_top is None:
-        return from_feet if from_top is None else from_top
-    if abs(from_feet - from_top) > DEPTH_AGREEMENT_M:
-        return from_feet
-    return FEET_WEIGHT * from_feet + (1.0 - FEET_WEIGHT) * from_top
 
 
 def _angle(a: float) -> float:

@@ -190,17 +190,6 @@ def test_view_twin_has_the_same_silhouette_and_faces_the_other_way(shared_mocap)
     assert (a & b).sum() / (a | b).sum() > 0.95
 
 
-def test_fuse_depths_trusts_the_feet_when_the_readings_disagree():
-    from treemocap.tracker import DEPTH_AGREEMENT_M, FEET_WEIGHT, fuse_depths
-
-    assert fuse_depths(None, None) is None
-    assert fuse_depths(3.0, None) == 3.0
-    assert fuse_depths(None, 2.5) == 2.5
-    assert fuse_depths(3.0, 2.0) == 3.0  # a hand raised above the head reads nearer
-    assert fuse_depths(3.0, 3.0 + 2 * DEPTH_AGREEMENT_M) == 3.0  # head lost
-    assert fuse_depths(3.0, 3.1) == pytest.approx(FEET_WEIGHT * 3.0 + (1 - FEET_WEIGHT) * 3.1)
-
-
 def test_scale_of_a_small_subject_is_measured(small_tree, shared_mocap):
     """A child tracked with the adult tree gets its size factor from its standing height."""
     from treemocap.body import neutral_pose
@@ -1064,6 +1053,22 @@ def _agreeing_top(tr: Tracker, mask: np.ndarray, top_row: int, depth: float) -> 
     heights = np.linspace(1.0, 2.5, 301)
     readings = np.array([tr._top_depth(mask, top_row, h) or np.inf for h in heights])
     return float(heights[np.argmin(np.abs(readings - depth))])
+
+
+def test_feet_a_top_agrees_with_are_read_alone(small_tree):
+    """A top that reads 15 cm nearer than the feet (within DEPTH_AGREEMENT_M: a pose's top
+    lower than the subject's) checks the feet but does not move their reading."""
+    tr = _sized(Tracker(small_tree, default_camera()))
+    mask = np.zeros((240, 320), bool)
+    mask[60:175, 150:170] = True
+    tr._depth, tr._top_height = 3.0, None
+    tr.ground_position(mask)
+    from_feet = tr._reading
+    tr._top_height = _agreeing_top(tr, mask, 60, from_feet - 0.15)
+    assert tr._top_depth(mask, 60, tr._top_height) == pytest.approx(from_feet - 0.15, abs=0.01)
+    tr.ground_position(mask)
+    assert tr._cut_row is None
+    assert tr._reading == pytest.approx(from_feet, abs=1e-9)
 
 
 def test_feet_a_top_agreed_with_stay_the_feet_while_they_stay_put(small_tree):

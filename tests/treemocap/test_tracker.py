@@ -1055,15 +1055,21 @@ def _agreeing_top(tr: Tracker, mask: np.ndarray, top_row: int, depth: float) -> 
     return float(heights[np.argmin(np.abs(readings - depth))])
 
 
-def test_feet_a_top_agrees_with_are_read_alone(small_tree):
-    """A top that reads 15 cm nearer than the feet (within DEPTH_AGREEMENT_M: a pose's top
-    lower than the subject's) checks the feet but does not move their reading."""
-    tr = _sized(Tracker(small_tree, default_camera()))
+def _bar_on_its_feet(tree) -> tuple[Tracker, np.ndarray, float]:
+    """A held, sized track of a bar standing from row 60 to 174, its feet read with no top to
+    check them: the tracker, the (240, 320) mask and the feet's depth reading (m)."""
+    tr = _sized(Tracker(tree, default_camera()))
     mask = np.zeros((240, 320), bool)
     mask[60:175, 150:170] = True
     tr._depth, tr._top_height = 3.0, None
     tr.ground_position(mask)
-    from_feet = tr._reading
+    return tr, mask, tr._reading
+
+
+def test_feet_a_top_agrees_with_are_read_alone(small_tree):
+    """A top that reads 15 cm nearer than the feet (within DEPTH_AGREEMENT_M: a pose's top
+    lower than the subject's) checks the feet but does not move their reading."""
+    tr, mask, from_feet = _bar_on_its_feet(small_tree)
     tr._top_height = _agreeing_top(tr, mask, 60, from_feet - 0.15)
     assert tr._top_depth(mask, 60, tr._top_height) == pytest.approx(from_feet - 0.15, abs=0.01)
     tr.ground_position(mask)
@@ -1079,13 +1085,8 @@ def test_feet_a_top_agreed_with_stay_the_feet_while_they_stay_put(small_tree):
     are not remembered."""
     from treemocap.tree import foot_pixels
 
-    tr = _sized(Tracker(small_tree, default_camera()))
-    mask = np.zeros((240, 320), bool)
-    mask[60:175, 150:170] = True
-    tr._depth, tr._top_height = 3.0, None
-    tr.ground_position(mask)
+    tr, mask, from_feet = _bar_on_its_feet(small_tree)
     assert tr._feet_at is None  # no top to agree with
-    from_feet = tr._reading
     tr._top_height = _agreeing_top(tr, mask, 60, from_feet)
     tr.ground_position(mask)
     foot = foot_pixels(mask[None])[0]
@@ -1108,12 +1109,7 @@ def test_feet_that_agree_with_the_top_are_read_where_legs_were_lost_frame_after_
     that agrees with the feet there reads them (they stand where they were)."""
     from treemocap.tracker import LOST_ROW_FRAMES
 
-    tr = _sized(Tracker(small_tree, default_camera()))
-    mask = np.zeros((240, 320), bool)
-    mask[60:175, 150:170] = True
-    tr._depth, tr._top_height = 3.0, None
-    tr.ground_position(mask)
-    from_feet = tr._reading
+    tr, mask, from_feet = _bar_on_its_feet(small_tree)
     tr._top_height = _agreeing_top(tr, mask, 60, from_feet)
     tr._lost_row, tr._lost_frames, tr._feet_at = 175.0, LOST_ROW_FRAMES + 5, None
     tr.ground_position(mask)

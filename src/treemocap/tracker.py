@@ -256,9 +256,10 @@ FACING_MARGIN = math.radians(10.0)
 #: jitter moves a subject standing by 0.2 m, not on and on), walks forwards: the predicted
 #: front is the direction of the motion (a walk away from the camera shows a back that the
 #: silhouette tells from a front no better than chance), where the body or its twin faces
-#: within WALK_FACING_AGREE of it (a side step does not).
+#: within WALK_FACING_AGREE of it (a side step does not). The window is short enough to
+#: take a walk entering the picture early on and long enough not to take a dance step's travel.
 WALK_FACING_SPEED_M_S = 0.5
-WALK_FACING_WINDOW_S = 1.0
+WALK_FACING_WINDOW_S = 0.7
 WALK_FACING_AGREE = math.radians(45.0)
 FACING_GAIN = 0.5
 TURN_GAIN = 0.15

@@ -125,8 +125,9 @@ def test_height_seen_from_behind_is_ranged_from_the_heels():
 
 def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
     """A body facing the camera, its root moving away from it faster than
-    WALK_FACING_SPEED_M_S over the last WALK_FACING_WINDOW_S: the front is taken for the way
-    it walks, the twin (its back to the camera) is reported. Slower, stepping sideways, or
+    WALK_FACING_SPEED_M_S over the last WALK_FACING_WINDOW_S (0.7 s of a fresh track's walk
+    suffice): the front is taken for the way it walks, the twin (its back to the camera) is
+    reported. Slower, stepping sideways, or
     away and then back (the depth's jitter), the front the track predicts (the camera, on a
     fresh track) stands."""
     from treemocap.body import neutral_pose
@@ -138,14 +139,15 @@ def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
     joints = contract_joints(forward_kinematics(body.skeleton, pose[None])[0])[0]
     assert facing(joints[None])[0] @ [0.0, 1.0] > 0.9  # facing +z, the default camera
 
-    def reported(dx: float, dz: float, back: bool = False) -> np.ndarray:
-        """The front reported after the root moved by (dx, dz) m, uniformly (or there and back)."""
+    def reported(dx: float, dz: float, back: bool = False, seconds: float = WALK_FACING_WINDOW_S) -> np.ndarray:
+        """The front reported after the root moved by (dx, dz) m in ``seconds``, uniformly
+        (or there and back), the track no older than that."""
         tr = Tracker(small_tree, default_camera())
-        t = np.linspace(0.0, WALK_FACING_WINDOW_S, 31)[:-1]
-        f = t / WALK_FACING_WINDOW_S - 1.0
+        t = np.linspace(0.0, seconds, 31)[:-1]
+        f = t / seconds - 1.0
         if back:
             f = -np.minimum(f + 1.0, -f)
-        tr._clock = WALK_FACING_WINDOW_S
+        tr._clock = seconds
         tr._walk = [(ti, fi * dx, fi * dz) for ti, fi in zip(t, f)]
         res = FrameResult(0, 0.0, joints_3d=joints.copy(), root=pose[:3].copy(), pose=pose.copy())
         tr._choose_facing(res)
@@ -159,6 +161,8 @@ def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
     assert reported(0.0, -0.8 * fast / 1.2) @ [0.0, 1.0] > 0.9
     assert reported(0.0, -fast, back=True) @ [0.0, 1.0] > 0.9
     assert reported(fast, 0.0) @ [0.0, 1.0] > 0.9  # a side step: front and back both 90 degrees off
+    # a walk entering the picture is taken within 0.7 s
+    assert reported(0.0, -0.7 * 1.2 * WALK_FACING_SPEED_M_S, seconds=0.7) @ [0.0, 1.0] < -0.9
 
 
 def test_view_twin_has_the_same_silhouette_and_faces_the_other_way(shared_mocap):

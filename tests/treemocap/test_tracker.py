@@ -127,9 +127,8 @@ def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
     """A body facing the camera, its root moving away from it faster than
     WALK_FACING_SPEED_M_S over the last WALK_FACING_WINDOW_S (0.7 s of a fresh track's walk
     suffice): the front is taken for the way it walks, the twin (its back to the camera) is
-    reported. Slower, stepping sideways, or
-    away and then back (the depth's jitter), the front the track predicts (the camera, on a
-    fresh track) stands."""
+    reported. Slower, stepping sideways, or away and then back (the depth's jitter), the
+    front the track predicts (the camera, on a fresh track) stands."""
     from treemocap.body import neutral_pose
     from treemocap.evaluate import facing
     from treemocap.tracker import WALK_FACING_SPEED_M_S, WALK_FACING_WINDOW_S, FrameResult

@@ -31,7 +31,7 @@ import cv2
 import numba
 import numpy as np
 
-from .body import PARTS, get_body, neutral_pose, standing_pose
+from .body import PARTS, get_body, neutral_pose, put_on_floor, standing_pose
 from .camera import DEFAULT_HEIGHT_M, Camera, CameraFit, LevelView, fit_camera, placed, top_heights
 from .filter import FilterConfig, TreeFilter, occlusion_sigma, smallest
 from .render import outline_hidden_parts, render_coverage, render_labels, render_silhouettes
@@ -1233,7 +1233,7 @@ class Tracker:
         the chosen pose's guess, bent or striding as its mocap frame was (a subject before a
         close webcam, 1.3 m away: the knees 7-21 cm off). Where the root stands at
         :data:`STANDING_MIN_HIP` of a standing subject's hip height or more, such a leg
-        is reported as the standing pose's (:func:`treemocap.body.neutral_pose`), vertical
+        is reported as the standing pose's (:func:`treemocap.body.standing_pose`), vertical
         in the world at the body's heading; a lower root (sitting, crouching) or one on the
         move (:meth:`_walking`) keeps the guess.
         """
@@ -2177,9 +2177,7 @@ def standing_silhouette(body, cam: Camera, turn: np.ndarray | float = 0.0, *,
     -------
     (H, W) bool ndarray, or (N, H, W) for an array ``turn``.
     """
-    from .body import put_on_floor
     from .mocap import heading, set_heading
-    from .render import render_silhouettes
 
     anchor, facing = canonical_anchor(cam)
     if ground is not None:

@@ -18,8 +18,8 @@ from .camera import DEFAULT_HEIGHT_M, DEFAULT_HFOV_DEG, Camera, CameraFit, defau
 from .outputs import BvhCollector, JsonlWriter, draw_overlay, timing_table
 from .motions import scripted
 from .render import render_silhouettes
-from .tracker import (FrameResult, LagSmoother, Tracker, TrackerConfig, arm_libraries_of, calibrate_camera,
-                      estimate_height)
+from .tracker import (WALK_FACING_WINDOW_S, FrameResult, LagSmoother, Tracker, TrackerConfig, WalkRevision,
+                      arm_libraries_of, calibrate_camera, estimate_height)
 from .tree import TRACK_RESOLUTION, TreeConfig, get_tree
 from .video import VideoWriter, is_camera, iter_frames, open_source, person_mask, read_background, to_bgr
 
@@ -291,6 +291,8 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
                        arm_libraries=libraries, progress=progress)
         log.info("warmed up in %.1f s", took)
     tracker = Tracker(tree, camera, tracker_config, arm_libraries=libraries)
+    # a delayed output also holds a walk's first steps until the walk shows their front
+    revise = WalkRevision(int(round(WALK_FACING_WINDOW_S * fps)) if lag else 0, tracker.turn_round)
     delay = LagSmoother(lag, tracker.report)
 
     out = JsonlWriter(job.out)
@@ -362,7 +364,8 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             if bg is not None and bg.shift.any():
                 res.image_shift = bg.shift * (w / TRACK_RESOLUTION[0], h / TRACK_RESOLUTION[1])
             # the delay's smoothing (of an earlier frame) is pose work of this frame's turn
-            ready = delay.push(res, frame if overlay or display else None)
+            ready = [r for held in revise.push(res, frame if overlay or display else None)
+                     for r in delay.push(*held)]
             t3 = time.perf_counter()
             # learnt only where the silhouette is a person a pose fits, or there is none: a
             # lamp's light taken for the person must not teach the person away
@@ -380,7 +383,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     finally:
         # the frames still held by the delay are written on error too
         try:
-            for r in delay.flush():
+            for r in [r for held in revise.flush() for r in delay.push(*held)] + delay.flush():
                 emit(*r)
         finally:
             out.close()

@@ -474,6 +474,7 @@ class FrameResult:
     depth_m: float | None = None  # camera depth of the ground point the root was placed at
     depth_reading_m: float | None = None  # the frame's own reading of it (None: none, or entering)
     depth_axis: np.ndarray | None = None  # (3,) world metres the root moves per metre of that depth
+    walk_yaw: float | None = None  # yaw (about +y, 0 = +z) of a walk that set the front, radians
 
 
 class Tracker:
@@ -1210,7 +1211,7 @@ class Tracker:
         if upright is not None:
             self._place(res, *upright, ground, scale, off)
             if twin:
-                self._take_twin(res)
+                self.turn_round(res, occluded=False)  # its occluded joints were turned with it
         if twin:
             n = self._plane_normal(res.root)
             self._contact_offset = self._contact_offset - 2.0 * (self._contact_offset @ n) * n
@@ -1595,13 +1596,11 @@ class Tracker:
         walk = self._motion_yaw(res.root)
         if walk is not None and min(_angle(yaw - walk), _angle(yaw_twin - walk)) < WALK_FACING_AGREE:
             predicted = walk  # not a side step: one of the two faces about the way it moves
+            res.walk_yaw = walk
         twin = (_angle(yaw_twin - yaw) > FACING_SPLIT
                 and _angle(yaw_twin - predicted) + FACING_MARGIN < _angle(yaw - predicted))
         if twin:
-            res.joints_3d, res.pose = joints, pose
-            res.joints_2d = self.camera.project(joints)
-            hidden = np.isin(CONTRACT_NAMES, res.occluded)[MIRROR_CONTRACT]
-            res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
+            self.turn_round(res)
             yaw = yaw_twin
         if self._facing is None:
             self._facing, self._turn = yaw, 0.0
@@ -1613,11 +1612,14 @@ class Tracker:
         self._heading = float(wrap_angles(self._facing - self._yaw_to_camera(res.root)))
         return twin
 
-    def _take_twin(self, res: FrameResult) -> None:
-        """Set ``res``'s joints and pose to their :func:`view_twin`'s (as :meth:`_choose_facing`
-        does with the twin it has at hand)."""
+    def turn_round(self, res: FrameResult, *, occluded: bool = True) -> None:
+        """Set ``res``'s joints, pose and 2D joints to their :func:`view_twin`'s, and (unless
+        ``occluded`` is False) which joints are occluded: the twin's left is the body's right."""
         res.joints_3d, res.pose = view_twin(res.joints_3d, res.pose, self._plane_normal(res.root))
         res.joints_2d = self.camera.project(res.joints_3d)
+        if occluded:
+            hidden = np.isin(CONTRACT_NAMES, res.occluded)[MIRROR_CONTRACT]
+            res.occluded = [n for n, h in zip(CONTRACT_NAMES, hidden) if h]
 
     def _view_rotation(self, ground: np.ndarray) -> tuple[np.ndarray, float]:
         """Rotation about +y (3, 3) and angle turning the canonical view into the view from ``ground``."""
@@ -1711,6 +1713,68 @@ class PoseSmoother:
                           self.beta * SMOOTH_LEVER_M, SMOOTH_RESET_RAD)
         self._t = float(time_s)
         return np.concatenate([self._root, matrix_to_euler_zyx(self._rot).ravel()])
+
+
+class WalkRevision:
+    """Holds tracked frames ``hold`` frames, and turns round those a walk later shows facing back.
+
+    A silhouette tells front from back close to chance: a track's first steps, before
+    :data:`WALK_FACING_WINDOW_S` of walk sets the front (:meth:`Tracker._choose_facing`),
+    may face the wrong way (walking away from the camera at the start of a video, the
+    subject is reported facing it). When the first frame of a track (the frames since the
+    last without a person) comes whose front a walk set (:attr:`FrameResult.walk_yaw`),
+    each held frame of that walk (within the window before it) facing more than 90
+    degrees off the way it went is turned round (``turn_round``,
+    :meth:`Tracker.turn_round`) where the twin faces within ``WALK_FACING_AGREE`` of it.
+    Later walks are left to the tracker: by then the track's turning sets the front, and
+    a dancer's steps backwards would turn a right front round.
+
+    Parameters
+    ----------
+    hold : int
+        Frames of delay (>= 0; 0 passes frames on as they come, revising none).
+    turn_round : callable
+        ``turn_round(result)`` sets ``result`` to its view twin.
+    """
+
+    def __init__(self, hold: int, turn_round: Callable[[FrameResult], None]) -> None:
+        if hold < 0:
+            raise ValueError(f"hold must be >= 0 frames, got {hold}")
+        self.hold = int(hold)
+        self._turn_round = turn_round
+        self._items: list[tuple[FrameResult, object]] = []
+        self._walked = False  # whether a walk set a front since the last frame without a person
+
+    def push(self, result: FrameResult, payload: object = None) -> list[tuple[FrameResult, object]]:
+        """Add the next frame's ``result`` (and a ``payload`` kept with it).
+
+        Returns
+        -------
+        list of (FrameResult, payload)
+            The frames now ready, in order.
+        """
+        if result.pose is None:
+            self._walked = False
+        elif result.walk_yaw is not None and not self._walked:
+            self._walked = True
+            for i in range(len(self._items) - 1, -1, -1):
+                held, payload_i = self._items[i]
+                if held.pose is None or result.time_s - held.time_s > WALK_FACING_WINDOW_S:
+                    break
+                if _angle(float(_forward_yaw(held.joints_3d[None])[0]) - result.walk_yaw) > math.pi / 2:
+                    twin = replace(held)
+                    self._turn_round(twin)
+                    if _angle(float(_forward_yaw(twin.joints_3d[None])[0]) - result.walk_yaw) < WALK_FACING_AGREE:
+                        self._items[i] = (twin, payload_i)
+        self._items.append((result, payload))
+        out = self._items[:max(0, len(self._items) - self.hold)]
+        del self._items[:len(out)]
+        return out
+
+    def flush(self) -> list[tuple[FrameResult, object]]:
+        """The frames still held."""
+        out, self._items = self._items, []
+        return out
 
 
 class LagSmoother:

@@ -164,6 +164,46 @@ def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
     assert reported(0.0, -0.7 * 1.2 * WALK_FACING_SPEED_M_S, seconds=0.7) @ [0.0, 1.0] < -0.9
 
 
+def test_a_walks_first_steps_are_turned_round_once_the_walk_sets_the_front(small_tree):
+    """Frames facing the camera while walking away from it, held by a WalkRevision: the
+    track's first frame whose front the walk set turns round the held frames of the walk
+    (faced more than 90 degrees off it, the twin within WALK_FACING_AGREE), not those
+    before a frame without a person, nor one facing sideways (its twin faces sideways too);
+    a later walk turns none; the frames come out in order, ``hold`` frames late."""
+    from treemocap.body import neutral_pose
+    from treemocap.evaluate import facing
+    from treemocap.mocap import heading, set_heading
+    from treemocap.tracker import FrameResult, WalkRevision
+
+    body = get_body("M04")
+    tracker = Tracker(small_tree, default_camera())
+
+    def frame(i: int, turn: float = 0.0) -> FrameResult:
+        pose = neutral_pose(arm_down_deg=60.0)
+        pose[2] = -0.05 * i  # walking away from the camera (at z = 3 m), 1.5 m/s
+        pose = set_heading(pose[None], heading(pose[None]) + turn)[0]
+        pose = put_on_floor(body, pose[None], per_frame=True)[0]
+        joints = contract_joints(forward_kinematics(body.skeleton, pose[None])[0])[0]
+        return FrameResult(i, i / 30, joints_3d=joints, root=pose[:3].copy(), pose=pose)
+
+    revise = WalkRevision(15, tracker.turn_round)
+    out = []
+    for i in range(50):
+        res = FrameResult(i, i / 30) if i == 8 else frame(i, np.pi / 2 if i == 20 else 0.0)
+        if i in (25, 45):
+            res.walk_yaw = np.pi  # towards -z, the tracker's walk rule's yaw
+        got = revise.push(res, i)
+        assert len(out) + len(got) == max(0, i + 1 - 15)
+        out += got
+    out += revise.flush()
+    assert [payload for _, payload in out] == [r.frame for r, _ in out] == list(range(50))
+    front = {r.frame: facing(r.joints_3d[None])[0] @ [0.0, 1.0] for r, _ in out if r.joints_3d is not None}
+    assert all(front[i] > 0.9 for i in range(8))  # before the frame without a person
+    assert all(front[i] < -0.9 for i in range(10, 25) if i != 20)  # the back to the camera, as walked
+    assert abs(front[20]) < 0.1  # sideways: left as it was
+    assert all(front[i] > 0.9 for i in range(25, 50))  # after: the tracker's own, a later walk's too
+
+
 def test_view_twin_has_the_same_silhouette_and_faces_the_other_way(shared_mocap):
     from treemocap.body import neutral_pose
     from treemocap.evaluate import facing

@@ -186,7 +186,7 @@ class BackgroundConfig:
     chroma_threshold: float = 5.0
     intensity_threshold: float = 4.0
     shadow_ratio: float = 0.55
-    highlight_ratio: float = 1.35
+    highlight_ratio: float = 1.15
     dark_intensity: float = 60.0
     chroma_std_floor: float = 0.006
     intensity_std_floor: float = 6.0

@@ -330,6 +330,25 @@ def test_a_dark_patch_of_the_backgrounds_hue_is_unsure():
     assert unsure[~legs].mean() < 0.01
 
 
+def test_white_shoes_on_a_light_grey_floor_are_the_person():
+    """A patch 20% brighter than a grey floor, of the floor's hue: no shadow brightens, so it
+    is the person (at the first setting's 35% it was lost); 5% brighter is the floor's noise."""
+    rng = np.random.default_rng(6)
+    base = np.full((H, W, 3), 180.0, np.float32)
+    bg_frames = np.stack([_shot(base, 1.0, rng) for _ in range(10)])
+    shoes = np.zeros((H, W), bool)
+    shoes[200:215, 100:140] = True
+    frame = base.copy()
+    frame[shoes] = 216.0
+    model = bg.BackgroundModel.from_frames(bg_frames)
+    assert model.segment(_shot(frame, 1.0, rng))[0][shoes].mean() > 0.95
+    frame[shoes] = 189.0
+    assert model.segment(_shot(frame, 1.0, rng))[0][shoes].mean() < 0.05
+    lost = bg.BackgroundModel.from_frames(bg_frames, config=bg.BackgroundConfig(highlight_ratio=1.35))
+    frame[shoes] = 216.0
+    assert lost.segment(_shot(frame, 1.0, rng))[0][shoes].mean() < 0.05
+
+
 def test_a_walk_across_the_view_is_its_own_background(tmp_path, tiny_mocap):
     """A rendered walk across the view (each pixel shows the person, or their shadow, in at
     most 40% of the frames), its own frames taken as the background's: the person is left

@@ -25,7 +25,9 @@ foreground when
   colours (dark trousers on grey gravel, skin before a tabby cat's fur). Where the
   texture is strong enough to show through a shadow's noise
   (:attr:`BackgroundConfig.texture_snr`), a darker pixel that lost it is no shadow, and the
-  clean-up does not drop it as one.
+  clean-up does not drop it as one. The window reaches past the person: below what the
+  colour tests found, the floor's pixels it marks go again (:func:`_peeled`), so that the
+  lowest pixel is the feet's.
 
 Unsure pixels (:meth:`BackgroundModel.segment`): background pixels darkened beyond the noise
 but within the shadow ratio. They are a cast shadow, or a dark part of the person before a
@@ -290,6 +292,28 @@ def _classify(frame, mean_chroma, inv_var, mean_i, inv_mean_i, inv_std_i, gain, 
                 out[r, c] = (dr * dr * inv_var[r, c, 0] + dg * dg * inv_var[r, c, 1]) * (s * s) > chroma_t2
             unsure[r, c] = not out[r, c] and di < -int_t
             shade[r, c] = out[r, c] and q < one
+
+
+def _peeled(mask: np.ndarray, colour: np.ndarray, radius: int) -> np.ndarray:
+    """``mask`` (H, W) bool less the texture test's reach below what the colour tests found.
+
+    The texture test's window reaches ``radius`` pixels past the person: the floor below
+    and beside a shoe loses its pattern with the shoe in the window, and the silhouette's
+    lowest row lay 2 px below the true one on textured floors (the depth read 5 cm near at
+    3 m). A column's lowest pixel, if the texture test alone found it within ``radius``
+    (Chebyshev) of a pixel the colour tests found (``colour``), goes, ``radius`` times
+    over. A foot that only the texture test finds keeps what lies further from the colour
+    (its own reach cannot be told from it), and a column that runs out of the picture's
+    bottom is left as it is.
+    """
+    k = 2 * radius + 1
+    reach = mask & ~colour & (cv2.dilate(colour.view(np.uint8), np.ones((k, k), np.uint8)) > 0)
+    out = mask.copy()
+    for _ in range(radius):
+        below = np.ones_like(out)  # what lies beyond the picture's bottom is not known
+        below[:-1] = np.logical_or.accumulate(out[::-1], axis=0)[::-1][1:]
+        out &= ~(reach & ~below)
+    return out
 
 
 def _near_mode(samples: np.ndarray, floor: float, k: float) -> np.ndarray:
@@ -715,8 +739,8 @@ class BackgroundModel:
                   np.float32(cfg.dark_intensity), out, unsure, shade)
         if max(cfg.texture_ncc, cfg.texture_ncc_dark) > -1:
             lost, darker, strong = self._texture_lost(frame)
-            out |= lost
-            shade = (shade | (lost & darker)) & ~(lost & strong)
+            out = _peeled(out | lost, out, cfg.texture_radius)
+            shade = (shade | (lost & darker)) & ~(lost & strong) & out
         return out, unsure, shade
 
     def apply(self, frame: np.ndarray) -> np.ndarray:

@@ -237,6 +237,22 @@ def test_texture_test_finds_a_person_in_the_backgrounds_own_colours():
     assert model.apply(frame)[shadow].mean() < 0.05
 
 
+def test_peeled_takes_the_texture_reach_below_colour_only():
+    """A column's lowest texture-only pixels within the reach of colour-found ones go; a run
+    of texture-only pixels keeps what lies further, and a column out of the picture stays."""
+    mask = np.zeros((12, 8), bool)
+    colour = np.zeros_like(mask)
+    mask[2:8, 0:3] = True
+    colour[2:6, 1] = True  # found by colour down to row 5; rows 6-7 (and beside) the reach
+    mask[2:9, 5] = True
+    colour[2, 5] = True  # a foot only the texture test finds
+    mask[2:12, 7] = True
+    colour[2:5, 7] = True  # runs out of the picture's bottom
+    out = bg._peeled(mask, colour, 2)
+    assert not out[6:, 0:3].any() and out[2:6, 0:3].all()
+    assert out[2:9, 5].all() and out[2:12, 7].all()
+
+
 def test_dark_legs_that_lose_a_strong_texture_are_kept_not_dropped_as_a_shadow():
     """A red torso; below a flat grey band, where the darker knees can only be unsure, dark
     flat legs before light gravel: a component of its own, darker than the background."""

@@ -331,16 +331,27 @@ def test_segment_marks_the_shadow_unsure_not_the_untouched_background(scene):
     assert unsure[far].mean() < 0.01
 
 
+def _grey_scene(grey: float, rows: slice, cols: slice, seed: int):
+    """Frames (10, H, W, 3) uint8 of a flat ``grey`` scene, a patch (H, W) bool at ``rows``
+    x ``cols``, and ``shot(level)``: a noisy frame of the scene with the patch in grey ``level``."""
+    rng = np.random.default_rng(seed)
+    base = np.full((H, W, 3), grey, np.float32)
+    bg_frames = np.stack([_shot(base, 1.0, rng) for _ in range(10)])
+    patch = np.zeros((H, W), bool)
+    patch[rows, cols] = True
+
+    def shot(level: float) -> np.ndarray:
+        frame = base.copy()
+        frame[patch] = level
+        return _shot(frame, 1.0, rng)
+
+    return bg_frames, patch, shot
+
+
 def test_a_dark_patch_of_the_backgrounds_hue_is_unsure():
     """Grey trousers before a lighter grey wall: background to every colour test, unsure."""
-    rng = np.random.default_rng(5)
-    base = np.full((H, W, 3), 150.0, np.float32)
-    bg_frames = np.stack([_shot(base, 1.0, rng) for _ in range(10)])
-    legs = np.zeros((H, W), bool)
-    legs[120:220, 140:180] = True
-    frame = base.copy()
-    frame[legs] = 105.0  # 0.7 of the wall: within the shadow ratio
-    mask, unsure = bg.BackgroundModel.from_frames(bg_frames).segment(_shot(frame, 1.0, rng))
+    bg_frames, legs, shot = _grey_scene(150.0, slice(120, 220), slice(140, 180), 5)
+    mask, unsure = bg.BackgroundModel.from_frames(bg_frames).segment(shot(105.0))  # 0.7: within the shadow ratio
     assert mask[legs].mean() < 0.05
     assert unsure[legs].mean() > 0.95
     assert unsure[~legs].mean() < 0.01
@@ -349,20 +360,12 @@ def test_a_dark_patch_of_the_backgrounds_hue_is_unsure():
 def test_white_shoes_on_a_light_grey_floor_are_the_person():
     """A patch 20% brighter than a grey floor, of the floor's hue: no shadow brightens, so it
     is the person (at the first setting's 35% it was lost); 5% brighter is the floor's noise."""
-    rng = np.random.default_rng(6)
-    base = np.full((H, W, 3), 180.0, np.float32)
-    bg_frames = np.stack([_shot(base, 1.0, rng) for _ in range(10)])
-    shoes = np.zeros((H, W), bool)
-    shoes[200:215, 100:140] = True
-    frame = base.copy()
-    frame[shoes] = 216.0
+    bg_frames, shoes, shot = _grey_scene(180.0, slice(200, 215), slice(100, 140), 6)
     model = bg.BackgroundModel.from_frames(bg_frames)
-    assert model.segment(_shot(frame, 1.0, rng))[0][shoes].mean() > 0.95
-    frame[shoes] = 189.0
-    assert model.segment(_shot(frame, 1.0, rng))[0][shoes].mean() < 0.05
+    assert model.segment(shot(216.0))[0][shoes].mean() > 0.95
+    assert model.segment(shot(189.0))[0][shoes].mean() < 0.05
     lost = bg.BackgroundModel.from_frames(bg_frames, config=bg.BackgroundConfig(highlight_ratio=1.35))
-    frame[shoes] = 216.0
-    assert lost.segment(_shot(frame, 1.0, rng))[0][shoes].mean() < 0.05
+    assert lost.segment(shot(216.0))[0][shoes].mean() < 0.05
 
 
 def test_a_walk_across_the_view_is_its_own_background(tmp_path, tiny_mocap):

@@ -79,13 +79,19 @@ def _part_bits_to_joints() -> tuple[np.ndarray, np.ndarray]:
 _OWN, _MOVED = _part_bits_to_joints()
 
 #: Largest say, metres, of the chosen pose's own lowest point before/behind its root in the
-#: depth estimate, beyond that of a body standing at the tracked heading
-#: (:func:`contact_by_heading`, ``CONTACT_HEADINGS`` headings), for a subject who walks or
+#: depth estimate, beyond the tree's typical one at the tracked heading
+#: (:func:`typical_contact`, ``CONTACT_HEADINGS`` headings), for a subject who walks or
 #: does not stand (a stride, a crouch); a subject standing (:meth:`Tracker._standing`) has
-#: the standing body's: which pose a silhouette shows tells little of where the toes are
+#: the typical one: which pose a silhouette shows tells little of where the toes are
 #: before the pelvis, and given that say the scripted standing scenes read 4-11 cm near.
 CONTACT_DEPTH_M = 0.06
 CONTACT_HEADINGS = 16
+#: :func:`typical_contact`'s poses: both ankles at most ``CONTACT_FEET_DOWN_M`` over the
+#: floor, the root at ``CONTACT_UPRIGHT`` of the body's standing root height or more; a
+#: heading with fewer than ``CONTACT_MIN_POSES`` of them keeps the standing body's.
+CONTACT_FEET_DOWN_M = 0.15
+CONTACT_UPRIGHT = 0.95
+CONTACT_MIN_POSES = 50
 #: Usable frames over which the subject's size factor is measured before it is frozen.
 SCALE_FRAMES = 15
 #: Frames with a hand above the head (:func:`head_on_top`) do not count for the size,
@@ -507,7 +513,7 @@ class Tracker:
         self._z0 = float(self.cam.world_to_camera(self._anchor)[2])
         self._g0 = self.cam.project(self._anchor)
         self._contact_offset = np.zeros(3)  # lowest point of the last pose relative to its root column
-        self._contact_say = CONTACT_DEPTH_M  # how far it may move the depth from a standing body's
+        self._contact_say = CONTACT_DEPTH_M  # how far it may move the depth from the typical one
         self._depth: float | None = None  # camera depth of the subject's ground point, m
         self._readings: dict[int, tuple[float, float]] = {}  # frame: clock time, depth reading (:meth:`_relock`)
         self._frame = 0
@@ -519,6 +525,7 @@ class Tracker:
         # the last such row, and the frames in a row it lay there (when last counted)
         self._lost_row, self._lost_frames, self._lost_at = 0.0, 0, -1
         self._feet_at: np.ndarray | None = None  # lowest pixel (u, v) of the last feet a top agreed with
+        self._foot = np.full(2, np.nan)  # the last frame's lowest pixel (u, v)
         self._ground_u = 0.0  # and its column of the ground point
         self._prev_depth: float | None = None
         self._last_time: float | None = None
@@ -571,6 +578,7 @@ class Tracker:
         # where the lowest pixel's ground point lies along it, from the root, for a body
         # standing at each heading (0 = facing the camera): toes, side or heels
         self._standing_contact = contact_by_heading(self._body, tree.camera)
+        self._contact = typical_contact(tree, self._view, self._body.root_height_m, self._standing_contact)
         if config.adapt_scale:
             self._gauge = HeightGauge(camera)  # on level frames, as the tracker's
             self._model_height = self._standing_model_height()
@@ -595,9 +603,10 @@ class Tracker:
         """The subject's ground point ``G`` and the warp scale ``k`` (z / z0), or None.
 
         Depth comes from the lowest pixel (the body's lowest point on the ground) minus the
-        lowest point's offset from the root: that of a body standing at the tracked heading,
-        moved at most ``CONTACT_DEPTH_M`` towards the current pose estimate's where the subject
-        does not stand still upright; where no feet are read, from the top pixel with the
+        lowest point's offset from the root: the tree's typical one at the tracked heading
+        (:func:`typical_contact`), moved at most ``CONTACT_DEPTH_M`` towards the current pose
+        estimate's where the subject does not stand still upright; where no feet are read,
+        from the top pixel with the
         height of the pose's top point (:meth:`_top_depth`); which of them count is
         :meth:`_feet_and_top`'s. The top checks the feet but is not averaged with them: the
         database's poses stand lower than people (bent knees, a forward lean), so a pose's
@@ -615,6 +624,7 @@ class Tracker:
         if rows.size == 0:
             return None
         foot = foot_pixels(mask[None])[0]
+        self._foot = foot
         u_med = median_column(mask)
         from_feet, from_top = self._feet_and_top(mask, rows[0], foot, u_med)
         sized = from_feet is None and from_top is None
@@ -668,7 +678,7 @@ class Tracker:
         """
         self._hand_top = False  # whether a fresh track's top reading takes the top for a raised hand
         # how far the lowest point lies before or behind the root is what silhouettes tell
-        # worst (the toes' place seen from the front): the standing body's at the tracked
+        # worst (the toes' place seen from the front): the typical one at the tracked
         # heading, moved at most ``_contact_say`` towards the pose's; the pose's own across
         # the line of sight
         view = self._view
@@ -852,8 +862,8 @@ class Tracker:
         return bool(((r > off).all() or (r < -off).all()) and np.abs(r - np.median(r)).max() <= RELOCK_SPREAD)
 
     def _typical_contact(self) -> float:
-        """:data:`contact_by_heading` at the tracked heading (facing the camera on a fresh track)."""
-        table = self._standing_contact
+        """:func:`typical_contact` at the tracked heading (facing the camera on a fresh track)."""
+        table = self._contact
         x = (0.0 if self._heading is None else self._heading) / (2 * math.pi) * table.size % table.size
         i = int(x)
         f = x - i
@@ -1411,6 +1421,8 @@ class Tracker:
                         and np.median(self._risen) >= SIZE_RISE_RATIO * np.median(self._heights):
                     self._heights, self._risen = self._risen, []
                     self._size_from(self._heights)
+                    # the planted feet are the feet, whatever a top the old size chose reads
+                    self._feet_at = self._foot.copy()
             return
         self._seen_heights.append(h)
         if head or len(self._seen_heights) > SCALE_WAIT_FRAMES:
@@ -2279,6 +2291,48 @@ def contact_by_heading(body, cam: Camera, n: int = CONTACT_HEADINGS) -> np.ndarr
     ground = np.array([cam.ground_point(f) if np.all(np.isfinite(f)) else anchor for f in feet])
     along = (ground - anchor) @ view
     return np.where(np.isfinite(along), along, 0.0)
+
+
+def typical_contact(tree: PoseTree, view: np.ndarray, root_height_m: float, fallback: np.ndarray) -> np.ndarray:
+    """Where the lowest pixel's ground point lies from the root, by heading, over the tree's
+    poses standing upright on both feet (see ``CONTACT_FEET_DOWN_M``).
+
+    People stand otherwise than the body model's standing pose (:func:`contact_by_heading`):
+    the database's poses seen side on have the near foot's edge 5 cm less before the root,
+    from the front their toes 2 cm more. Per heading ``2 pi k / n`` the mean of the middle
+    half of the poses turned within ``1.5 pi / n`` of it; a heading with fewer than
+    ``CONTACT_MIN_POSES`` keeps ``fallback``'s.
+
+    Parameters
+    ----------
+    tree : PoseTree
+    view : (3,) float ndarray
+        The camera's horizontal viewing direction, unit.
+    root_height_m : float
+        The body's standing root height.
+    fallback : (n,) float ndarray
+        Metres, by heading (:func:`contact_by_heading`).
+
+    Returns
+    -------
+    (n,) float64 ndarray
+        Metres along ``view`` (negative: nearer the camera).
+    """
+    n = len(fallback)
+    joints = tree.joints.astype(np.float64)
+    root = tree.poses[:, :3].astype(np.float64)
+    along = ((tree.contact.astype(np.float64) - root) * [1.0, 0.0, 1.0]) @ view
+    yaw = _forward_yaw(joints) - tree.facing_yaw
+    ankles = [CONTRACT_NAMES.index("left_ankle"), CONTRACT_NAMES.index("right_ankle")]
+    standing = (joints[:, ankles, 1] < CONTACT_FEET_DOWN_M).all(axis=1) & (root[:, 1] > CONTACT_UPRIGHT * root_height_m)
+    out = np.asarray(fallback, np.float64).copy()
+    for k in range(n):
+        near = standing & (np.abs(wrap_angles(yaw - 2 * np.pi * k / n)) < 1.5 * np.pi / n)
+        if near.sum() >= CONTACT_MIN_POSES:
+            lo, hi = np.percentile(along[near], [25, 75])
+            v = along[near]
+            out[k] = v[(v >= lo) & (v <= hi)].mean()
+    return out
 
 
 def _moves_with(body, joint: str) -> np.ndarray:

@@ -351,6 +351,40 @@ def test_contact_by_heading_toes_side_and_heels():
     np.testing.assert_allclose(along[1:4], along[7:4:-1], atol=0.03)  # left and right turns alike
 
 
+def test_typical_contact_is_the_trees_upright_poses_by_heading():
+    """Poses standing on both feet facing the camera with the lowest point 22 cm before the
+    root (and a few outliers), others side on at 5 cm: the middle half's mean per heading;
+    a crouch does not count, and a heading with too few poses keeps the fallback."""
+    from types import SimpleNamespace
+
+    from treemocap.body import neutral_pose
+    from treemocap.mocap import heading, set_heading
+    from treemocap.tracker import CONTACT_MIN_POSES, _forward_yaw, typical_contact
+
+    body = get_body("M04")
+    view = np.array([0.0, 0.0, -1.0])
+
+    def poses(yaw: float, along: float, n: int, lift: float = 0.0):
+        p = put_on_floor(body, neutral_pose(arm_down_deg=60.0)[None], per_frame=True)[0]
+        p = np.repeat(set_heading(p[None], heading(p[None]) + yaw), n, axis=0)
+        p[:, 1] -= lift
+        j = contract_joints(forward_kinematics(body.skeleton, p)[0])
+        c = p[:, :3] + np.reshape(along, (-1, 1)) * view
+        c[:, 1] = 0.0
+        return p, j, c
+
+    rng = np.random.default_rng(0)
+    sets = [poses(0.0, np.r_[np.full(60, -0.22), rng.uniform(-0.6, 0.3, 10)], 70),
+            poses(np.pi / 2, -0.05, 60), poses(np.pi / 2, -0.40, 80, lift=0.3),  # crouched: not upright
+            poses(np.pi, -0.01, CONTACT_MIN_POSES - 1)]
+    tree = SimpleNamespace(poses=np.concatenate([p for p, _, _ in sets]), joints=np.concatenate([j for _, j, _ in sets]),
+                           contact=np.concatenate([c for _, _, c in sets]), facing_yaw=0.0)
+    got = typical_contact(tree, view, body.root_height_m, np.full(16, 9.0))
+    face, side = (int(np.round(_forward_yaw(j[:1])[0] / (np.pi / 8))) % 16 for _, j, _ in sets[:2])
+    assert got[face] == pytest.approx(-0.22, abs=1e-6) and got[side] == pytest.approx(-0.05, abs=1e-6)
+    assert np.all(np.delete(got, [face, side]) == 9.0)  # the back's too few, the crouch's not upright
+
+
 def _arms_up_then_down(body, up: int, down: int, side: str = "r") -> np.ndarray:
     """Silhouettes (320x240, default camera) of ``body`` with an arm raised over the head,
     then standing with the arms down."""

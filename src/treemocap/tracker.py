@@ -606,18 +606,16 @@ class Tracker:
         lowest point's offset from the root: the tree's typical one at the tracked heading
         (:func:`typical_contact`), moved at most ``CONTACT_DEPTH_M`` towards the current pose
         estimate's where the subject does not stand still upright; where no feet are read,
-        from the top pixel with the
-        height of the pose's top point (:meth:`_top_depth`); which of them count is
-        :meth:`_feet_and_top`'s. The top checks the feet but is not averaged with them: the
-        database's poses stand lower than people (bent knees, a forward lean), so a pose's
-        top reads a standing subject near. With no top to range on,
-        :meth:`_size_depth` tells, over the whole range of depths on a fresh track.
-        A silhouette that runs out of the picture's bottom reads no further than
+        from the top pixel with the height of the pose's top point (:meth:`_top_depth`);
+        which of them count is :meth:`_feet_and_top`'s. The top checks the feet but is not
+        averaged with them: the database's poses stand lower than people (bent knees, a
+        forward lean), so a pose's top reads a standing subject near. With no top to range
+        on, :meth:`_size_depth` tells, over the whole range of depths on a fresh track. A
+        silhouette that runs out of the picture's bottom reads no further than
         :meth:`_below_bottom`. The held depth follows the readings (:meth:`_held_depth`);
         when nothing can be read the last depth is kept. The lateral position is the
-        silhouette's median column,
-        which does not depend on the pose estimate, so a wrong estimate cannot drag the
-        alignment away.
+        silhouette's median column, which does not depend on the pose estimate, so a wrong
+        estimate cannot drag the alignment away.
         """
         self._cut_row = None
         rows = np.flatnonzero(mask.any(axis=1))
@@ -1599,8 +1597,9 @@ class Tracker:
         by more than ``FACING_MARGIN``. Returns whether the twin was taken.
         """
         yaw = float(_forward_yaw(res.joints_3d[None])[0])
-        joints, pose = view_twin(res.joints_3d, res.pose, self._plane_normal(res.root))
-        yaw_twin = float(_forward_yaw(joints[None])[0])
+        turned = replace(res)
+        self.turn_round(turned)
+        yaw_twin = float(_forward_yaw(turned.joints_3d[None])[0])
         if self._facing is None:
             predicted = self._yaw_to_camera(res.root)
         else:
@@ -1612,7 +1611,8 @@ class Tracker:
         twin = (_angle(yaw_twin - yaw) > FACING_SPLIT
                 and _angle(yaw_twin - predicted) + FACING_MARGIN < _angle(yaw - predicted))
         if twin:
-            self.turn_round(res)
+            res.joints_3d, res.pose, res.joints_2d, res.occluded = \
+                turned.joints_3d, turned.pose, turned.joints_2d, turned.occluded
             yaw = yaw_twin
         if self._facing is None:
             self._facing, self._turn = yaw, 0.0
@@ -2329,8 +2329,8 @@ def typical_contact(tree: PoseTree, view: np.ndarray, root_height_m: float, fall
     for k in range(n):
         near = standing & (np.abs(wrap_angles(yaw - 2 * np.pi * k / n)) < 1.5 * np.pi / n)
         if near.sum() >= CONTACT_MIN_POSES:
-            lo, hi = np.percentile(along[near], [25, 75])
             v = along[near]
+            lo, hi = np.percentile(v, [25, 75])
             out[k] = v[(v >= lo) & (v <= hi)].mean()
     return out
 

@@ -308,10 +308,11 @@ def track(
                                                 "higher follows sooner, 0: each frame's estimate as it is); "
                                                 "implies --lag 0 (refused with a --lag over 0)."),
     lag: Optional[float] = typer.Option(None, "--lag", min=0.0, max=5.0,
-                                        help="Report each frame this many seconds late, smoothed with the frames "
-                                             "after it as well (steadier and nearer the truth). Default 0.3 for a "
-                                             "video or frame folder; 0 for camera:N or with --smooth (live: causal "
-                                             "smoothing)."),
+                                        help="Smooth each frame with this many seconds of frames after it as well "
+                                             "(steadier and nearer the truth); a lag over 0 also holds each frame "
+                                             "0.7 s more, so a walk's first steps get the front the walk shows. "
+                                             "Default 0.3 for a video or frame folder; 0 for camera:N or with "
+                                             "--smooth (live: causal smoothing)."),
     shadow: Optional[float] = typer.Option(None, "--shadow", min=0.01, max=1.0,
                                            help="Darkest a shadow leaves the background, as a fraction of its "
                                                 "brightness (default 0.55; raise it, e.g. to 0.7, when dark "

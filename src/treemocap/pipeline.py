@@ -295,6 +295,10 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     revise = WalkRevision(int(round(WALK_FACING_WINDOW_S * fps)) if lag else 0, tracker.turn_round)
     delay = LagSmoother(lag, tracker.report)
 
+    def smoothed(held: list) -> list:
+        """The frames the delay lets out, given the frames the revision let out."""
+        return [r for h in held for r in delay.push(*h)]
+
     out = JsonlWriter(job.out)
     bvh = BvhCollector(job.bvh, body, fps) if job.bvh else None
     overlay = VideoWriter(Path(job.overlay), fps) if job.overlay else None
@@ -364,8 +368,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
             if bg is not None and bg.shift.any():
                 res.image_shift = bg.shift * (w / TRACK_RESOLUTION[0], h / TRACK_RESOLUTION[1])
             # the delay's smoothing (of an earlier frame) is pose work of this frame's turn
-            ready = [r for held in revise.push(res, frame if overlay or display else None)
-                     for r in delay.push(*held)]
+            ready = smoothed(revise.push(res, frame if overlay or display else None))
             t3 = time.perf_counter()
             # learnt only where the silhouette is a person a pose fits, or there is none: a
             # lamp's light taken for the person must not teach the person away
@@ -383,7 +386,7 @@ def run_track(job: TrackJob, *, progress: Callable[[str, int, int], None] | None
     finally:
         # the frames still held by the delay are written on error too
         try:
-            for r in [r for held in revise.flush() for r in delay.push(*held)] + delay.flush():
+            for r in smoothed(revise.flush()) + delay.flush():
                 emit(*r)
         finally:
             out.close()

@@ -27,7 +27,9 @@ foreground when
   (:attr:`BackgroundConfig.texture_snr`), a darker pixel that lost it is no shadow, and the
   clean-up does not drop it as one. The window reaches past the person: below what the
   colour tests found, the floor's pixels it marks go again (:func:`_peeled`), so that the
-  lowest pixel is the feet's.
+  lowest pixel is the feet's; so do, further down (:attr:`BackgroundConfig.shadow_reach`),
+  darker pixels whose texture a shadow would drown, a shoe's contact shadow on a floor of
+  weak texture.
 
 Unsure pixels (:meth:`BackgroundModel.segment`): background pixels darkened beyond the noise
 but within the shadow ratio. They are a cast shadow, or a dark part of the person before a
@@ -171,6 +173,17 @@ class BackgroundConfig:
         this strong and the texture is lost, the pixel is no shadow and does not count as
         shade in :func:`clean_mask` (dark grey trousers before lighter gravel); weaker
         texture drowns in a shadow's noise, and its loss proves nothing.
+    shadow_reach : int
+        Pixels (Chebyshev) below and beside what the colour tests found within which a
+        column's lowest pixels that only the texture test found are dropped if they are
+        darker than the background by no more than ``faint_shadow_ratio`` says and their
+        texture is weak (under ``texture_snr``): the contact shadow under a shoe on a
+        weakly textured floor, which the texture test alone marks (see :func:`_peeled`).
+        Other such pixels go within ``texture_radius`` only.
+    faint_shadow_ratio : float
+        Least intensity ratio to the background of those pixels: a contact shadow's are
+        0.82-0.95 in rendered scenes; dark trousers that only the texture test finds, at
+        0.6, keep their bottom rows.
     fit_outlier_sd : float
         In :meth:`BackgroundModel.fit`, a pixel's samples further than this many robust
         standard deviations (from the shortest interval holding half of them, at least the
@@ -204,6 +217,8 @@ class BackgroundConfig:
     texture_diff: float = 4.0
     texture_radius: int = 2
     texture_snr: float = 3.0
+    shadow_reach: int = 6
+    faint_shadow_ratio: float = 0.75
     fit_outlier_sd: float = math.inf
     steady: bool = True
 
@@ -222,6 +237,10 @@ class BackgroundConfig:
                              "learning_rate in [0, 1]")
         if self.min_join_area < 1:
             raise ValueError(f"BackgroundConfig.min_join_area must be >= 1, got {self.min_join_area!r}")
+        if not 0 < self.faint_shadow_ratio <= 1:
+            raise ValueError(f"BackgroundConfig.faint_shadow_ratio must be in (0, 1], got {self.faint_shadow_ratio!r}")
+        if self.shadow_reach < 0:
+            raise ValueError(f"BackgroundConfig.shadow_reach must be >= 0, got {self.shadow_reach!r}")
 
 
 def _check_frame(frame: np.ndarray, shape: tuple[int, int] | None = None, name: str = "frame") -> np.ndarray:
@@ -294,20 +313,30 @@ def _classify(frame, mean_chroma, inv_var, mean_i, inv_mean_i, inv_std_i, gain, 
             shade[r, c] = out[r, c] and q < one
 
 
-def _peeled(mask: np.ndarray, colour: np.ndarray, radius: int) -> np.ndarray:
+def _peeled(mask: np.ndarray, colour: np.ndarray, radius: int, soft: np.ndarray | None = None,
+            soft_radius: int = 0) -> np.ndarray:
     """``mask`` (H, W) bool less the texture test's reach below what the colour tests found.
 
     The texture test's window reaches ``radius`` pixels past the person: the floor below
     and beside a shoe loses its pattern with the shoe in the window, and the silhouette's
     lowest row lay 2 px below the true one on textured floors (the depth read 5 cm near at
     3 m). A column's lowest pixel, if the texture test alone found it within ``radius``
-    (Chebyshev) of a pixel the colour tests found (``colour``), goes, ``radius`` times
-    over. A foot that only the texture test finds keeps what lies further from the colour
-    (its own reach cannot be told from it), and a column that runs out of the picture's
-    bottom is left as it is.
+    (Chebyshev) of a pixel the colour tests found (``colour``), goes, over and over. So
+    does one within ``soft_radius`` of them that is ``soft`` (darker than the background,
+    whose weak texture a shadow would drown): the contact shadow under a shoe, which the
+    colour tests take for the shadow it is and the texture test marks for 3-6 px on
+    concrete. A foot that only the texture test finds keeps what lies further from the
+    colour (its own reach cannot be told from it), and a column that runs out of the
+    picture's bottom is left as it is.
     """
-    k = 2 * radius + 1
-    reach = mask & ~colour & (cv2.dilate(colour.view(np.uint8), np.ones((k, k), np.uint8)) > 0)
+    def near(r: int) -> np.ndarray:
+        k = 2 * r + 1
+        return cv2.dilate(colour.view(np.uint8), np.ones((k, k), np.uint8)) > 0
+
+    reach = mask & ~colour & near(radius)
+    if soft is not None and soft_radius > radius:
+        reach |= mask & ~colour & soft & near(soft_radius)
+        radius = soft_radius
     out = mask.copy()
     for _ in range(radius):
         below = np.ones_like(out)  # what lies beyond the picture's bottom is not known
@@ -656,9 +685,9 @@ class BackgroundModel:
         return cv2.boxFilter(image, -1, (k, k), borderType=cv2.BORDER_REFLECT)
 
     def _texture_lost(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(H, W) bool each: textured background whose texture the frame does not show;
-        pixels darker than the background; and pixels whose texture a shadow would keep
-        (:attr:`BackgroundConfig.texture_snr`)."""
+        """(H, W) each: textured background whose texture the frame does not show (bool);
+        the frame's intensity over the background's (float32); and pixels whose texture a
+        shadow would keep (:attr:`BackgroundConfig.texture_snr`, bool)."""
         cfg = self.config
         i = frame.sum(axis=2, dtype=np.float32) * np.float32(1.0 / self.gain)
         mu = self.mean_intensity
@@ -667,11 +696,11 @@ class BackgroundModel:
         cov = self._box(i * mu) - mf * self._box_mean
         ncc = cov / np.sqrt(var_f * self._box_var + np.float32(1e-6))
         changed = np.abs(i - mu) > np.float32(cfg.texture_diff) * self.std_intensity
-        darker = i < mu
-        limit = np.where(darker, np.float32(cfg.texture_ncc_dark), np.float32(cfg.texture_ncc))
+        ratio = i * self._inv_mean
+        limit = np.where(ratio < 1, np.float32(cfg.texture_ncc_dark), np.float32(cfg.texture_ncc))
         scale = mf / np.maximum(self._box_mean, np.float32(1.0))
         strong = scale * scale * self._box_var > np.float32(cfg.texture_snr**2) * self.std_intensity**2
-        return self._textured & changed & (ncc < limit), darker, strong
+        return self._textured & changed & (ncc < limit), ratio, strong
 
     def estimate_gain(self, frame: np.ndarray) -> float:
         """Global gain of a frame relative to the background (1 = unchanged).
@@ -738,8 +767,10 @@ class BackgroundModel:
                   np.float32(cfg.shadow_ratio), np.float32(cfg.highlight_ratio),
                   np.float32(cfg.dark_intensity), out, unsure, shade)
         if max(cfg.texture_ncc, cfg.texture_ncc_dark) > -1:
-            lost, darker, strong = self._texture_lost(frame)
-            out = _peeled(out | lost, out, cfg.texture_radius)
+            lost, ratio, strong = self._texture_lost(frame)
+            darker = ratio < 1
+            faint = lost & darker & (ratio >= cfg.faint_shadow_ratio) & ~strong  # as a contact shadow
+            out = _peeled(out | lost, out, cfg.texture_radius, faint, cfg.shadow_reach)
             shade = (shade | (lost & darker)) & ~(lost & strong) & out
         return out, unsure, shade
 

@@ -253,6 +253,43 @@ def test_peeled_takes_the_texture_reach_below_colour_only():
     assert out[2:9, 5].all() and out[2:12, 7].all()
 
 
+def test_peeled_takes_soft_pixels_further_down():
+    """Below a colour-found foot, texture-only pixels a shadow would explain go down to
+    ``soft_radius``; others only to ``radius``."""
+    mask = np.zeros((16, 6), bool)
+    colour = np.zeros_like(mask)
+    mask[2:11, 1] = True
+    colour[2:5, 1] = True
+    soft = np.zeros_like(mask)
+    soft[5:11, 1] = True  # a contact shadow, 6 px
+    mask[2:11, 4] = True
+    colour[2:5, 4] = True  # the same run, not darker: it ends beyond the 2 px reach and stays
+    out = bg._peeled(mask, colour, 2, soft, 6)
+    assert out[2:5, 1].all() and not out[5:, 1].any()
+    assert out[2:11, 4].all()
+    assert bg._peeled(mask, colour, 2)[2:11, 1].all()
+
+
+def test_a_contact_shadow_on_a_weakly_textured_floor_is_not_the_feet():
+    """A shoe's soft shadow on faint grain: the texture test marks it, the silhouette ends at the shoe."""
+    rng = np.random.default_rng(1)
+    grain = cv2.GaussianBlur(rng.normal(0.0, 1.0, (H, W)).astype(np.float32), (0, 0), 1.0)
+    base = np.repeat((160.0 + 16.0 * grain)[..., None], 3, axis=2)
+    bg_frames = np.stack([_shot(base, 1.0, rng) for _ in range(10)])
+    frame = base.copy()
+    frame[100:170, 140:180] = (200, 60, 40)  # a blue leg and shoe, BGR
+    for i, darkening in enumerate((0.86, 0.88, 0.9, 0.92, 0.94)):
+        frame[170 + i, 136:184] *= darkening
+    frame = _shot(frame, 1.0, rng)
+
+    def lowest(reach: int) -> int:
+        mask = bg.BackgroundModel.from_frames(bg_frames, config=bg.BackgroundConfig(shadow_reach=reach)).apply(frame)
+        return int(np.nonzero(mask.any(axis=1))[0].max())
+
+    assert lowest(bg.BackgroundConfig().shadow_reach) == 169
+    assert lowest(0) >= 172
+
+
 def test_dark_legs_that_lose_a_strong_texture_are_kept_not_dropped_as_a_shadow():
     """A red torso; below a flat grey band, where the darker knees can only be unsure, dark
     flat legs before light gravel: a component of its own, darker than the background."""

@@ -666,7 +666,7 @@ class Tracker:
         it are not scored (:meth:`_below_picture`). On a fresh track, whose size is unknown,
         the feet are checked so against the head of a ``TALLEST_SUBJECT_M`` subject; with no
         top to check them against, a lowest pixel where legs were lost ``LOST_ROW_FRAMES``
-        frames in a row is no foot either. A lowest pixel within ``LOST_ROW_PX`` of feet
+        frames in a row is no foot either. A lowest pixel within ``LOST_ROW_PX`` rows of feet
         that a top agreed with, read in every frame since, is read as the feet whatever
         the top reads. Where the feet are out of the picture, the top is
         ranged on only if it looks like a head (:func:`head_on_top`) and lies
@@ -713,12 +713,12 @@ class Tracker:
             # read further than that), not against a top the size is not yet known for
             top, fresh_check = TALLEST_SUBJECT_M, True
         from_top = self._top_depth(mask, top_row, top) if top_row > 1 and top is not None else None
-        # a lowest pixel within LOST_ROW_PX of feet a head on top agreed with, read in every
-        # frame since, is the feet still, whatever the top reads: they stay put when a hand
-        # goes up over the head faster than the pose follows (the top reads near); legs the
-        # background model loses move it up
+        # a lowest pixel within LOST_ROW_PX rows of feet a head on top agreed with, read in
+        # every frame since, is the feet still, whatever the top reads: they stay put when a
+        # hand goes up over the head faster than the pose follows (the top reads near); legs
+        # the background model loses move it up, a side step only across
         stayed = from_feet is not None and self._feet_at is not None \
-            and bool(np.all(np.abs(foot - self._feet_at) <= LOST_ROW_PX))
+            and abs(foot[1] - self._feet_at[1]) <= LOST_ROW_PX
         apart = from_feet is not None and from_top is not None and from_feet - from_top > max(
             DEPTH_AGREEMENT_M, from_top * TOP_HEIGHT_SD_M / abs(top - self.cam.center[1]))
         if from_top is not None and from_feet is not None and not apart and not fresh_check:

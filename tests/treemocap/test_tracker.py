@@ -1157,9 +1157,9 @@ def test_feet_a_top_agrees_with_are_read_alone(small_tree):
 def test_feet_a_top_agreed_with_stay_the_feet_while_they_stay_put(small_tree):
     """Feet a head on top agreed with are remembered; then a hand raised over the head
     faster than the pose follows: the top reads 2 m nearer than the feet and the size sides
-    with it, but the lowest pixel has not moved, so the feet are read. Moved up 5 px (legs
-    the background model lost), they are dropped as before; feet never confirmed by a top
-    are not remembered."""
+    with it, but the lowest pixel has not moved, so the feet are read; nor has its row after a
+    side step of 6 px. Moved up 5 px (legs the background model lost), they are dropped as
+    before; feet never confirmed by a top are not remembered."""
     from treemocap.tree import foot_pixels
 
     tr, mask, from_feet = _bar_on_its_feet(small_tree)
@@ -1170,6 +1170,10 @@ def test_feet_a_top_agreed_with_stay_the_feet_while_they_stay_put(small_tree):
     assert np.array_equal(tr._feet_at, foot)
     tr._top_height = 1.7
     tr._size_depth = lambda *a, **k: 3.0
+    tr.ground_position(mask)
+    assert tr._cut_row is None
+    assert abs(tr._reading - from_feet) < 0.05
+    tr._feet_at = foot + np.array([6.0, 0.0])
     tr.ground_position(mask)
     assert tr._cut_row is None
     assert abs(tr._reading - from_feet) < 0.05

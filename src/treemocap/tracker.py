@@ -267,6 +267,11 @@ FACING_MARGIN = math.radians(10.0)
 WALK_FACING_SPEED_M_S = 0.5
 WALK_FACING_WINDOW_S = 0.7
 WALK_FACING_AGREE = math.radians(45.0)
+#: A walk turns the predicted front by more than a right angle only at WALK_TURN_SPEED_M_S
+#: or more over each half: a dance's step backwards, with the depth's jitter along the line
+#: of sight, passes for a slower walk (the dance clip 05_03's 0.2-0.9 m/s), a walk does not
+#: (0.9-1.6 m/s in the clips).
+WALK_TURN_SPEED_M_S = 0.8
 FACING_GAIN = 0.5
 TURN_GAIN = 0.15
 MAX_TURN_RAD_S = math.radians(180.0)
@@ -1339,16 +1344,16 @@ class Tracker:
         (t0, x0, z0), (t1, x1, z1) = walk[0], walk[-1]
         return math.hypot(x1 - x0, z1 - z0) > STANDING_MAX_SPEED_M_S * (t1 - t0)
 
-    def _motion_yaw(self, root: np.ndarray) -> float | None:
+    def _motion_yaw(self, root: np.ndarray, speed: float = WALK_FACING_SPEED_M_S) -> float | None:
         """Yaw (radians about +y, 0 = +z) of the root's motion over the last
-        :data:`WALK_FACING_WINDOW_S` to ``root`` (3,) where it walks on (see
-        :data:`WALK_FACING_SPEED_M_S`); else None."""
+        :data:`WALK_FACING_WINDOW_S` to ``root`` (3,) where it walks on at ``speed`` m/s or
+        more (see :data:`WALK_FACING_SPEED_M_S`); else None."""
         if not self._walk or self._clock - self._walk[0][0] < 0.9 * WALK_FACING_WINDOW_S:
             return None
         t0, x0, z0 = self._walk[0]
         t1, x1, z1 = min(self._walk, key=lambda w: abs(w[0] - 0.5 * (t0 + self._clock)))
         halves = np.array([[x1 - x0, z1 - z0], [float(root[0]) - x1, float(root[2]) - z1]])
-        if np.any(np.hypot(*halves.T) <= WALK_FACING_SPEED_M_S * np.array([t1 - t0, self._clock - t1])):
+        if np.any(np.hypot(*halves.T) <= speed * np.array([t1 - t0, self._clock - t1])):
             return None
         yaws = np.arctan2(halves[:, 0], halves[:, 1])
         if _angle(float(yaws[1] - yaws[0])) >= WALK_FACING_AGREE:
@@ -1605,6 +1610,9 @@ class Tracker:
         else:
             predicted = self._facing + self._turn * self._dt
         walk = self._motion_yaw(res.root)
+        if walk is not None and _angle(walk - predicted) > math.pi / 2 \
+                and self._motion_yaw(res.root, WALK_TURN_SPEED_M_S) is None:
+            walk = None  # too slow to turn the front round
         if walk is not None and min(_angle(yaw - walk), _angle(yaw_twin - walk)) < WALK_FACING_AGREE:
             predicted = walk  # not a side step: one of the two faces about the way it moves
             res.walk_yaw = walk

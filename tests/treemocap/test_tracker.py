@@ -125,13 +125,14 @@ def test_height_seen_from_behind_is_ranged_from_the_heels():
 
 def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
     """A body facing the camera, its root moving away from it faster than
-    WALK_FACING_SPEED_M_S over the last WALK_FACING_WINDOW_S (0.7 s of a fresh track's walk
+    WALK_TURN_SPEED_M_S over the last WALK_FACING_WINDOW_S (0.7 s of a fresh track's walk
     suffice): the front is taken for the way it walks, the twin (its back to the camera) is
-    reported. Slower, stepping sideways, or away and then back (the depth's jitter), the
-    front the track predicts (the camera, on a fresh track) stands."""
+    reported. Slower (away at 0.6 m/s, a dance's step backwards), stepping sideways, or away
+    and then back (the depth's jitter), the front the track predicts (the camera, on a
+    fresh track) stands."""
     from treemocap.body import neutral_pose
     from treemocap.evaluate import facing
-    from treemocap.tracker import WALK_FACING_SPEED_M_S, WALK_FACING_WINDOW_S, FrameResult
+    from treemocap.tracker import WALK_FACING_SPEED_M_S, WALK_FACING_WINDOW_S, WALK_TURN_SPEED_M_S, FrameResult
 
     body = get_body("M04")
     pose = put_on_floor(body, neutral_pose(arm_down_deg=60.0)[None], per_frame=True)[0]
@@ -153,15 +154,18 @@ def test_a_walker_is_reported_facing_the_way_they_walk(small_tree):
         assert abs(tr._heading) < 0.1 or abs(abs(tr._heading) - np.pi) < 0.1  # the front tracked is the one reported
         return facing(res.joints_3d[None])[0]
 
-    fast = 1.2 * WALK_FACING_SPEED_M_S * WALK_FACING_WINDOW_S
+    fast = 1.2 * WALK_TURN_SPEED_M_S * WALK_FACING_WINDOW_S
+    slow = 1.2 * WALK_FACING_SPEED_M_S * WALK_FACING_WINDOW_S
+    assert slow < 0.8 * fast
     assert reported(0.0, -fast) @ [0.0, 1.0] < -0.9  # walking away: the back is to the camera
     assert reported(0.0, fast) @ [0.0, 1.0] > 0.9  # walking towards it
     assert reported(-0.3 * fast, -fast) @ [0.0, 1.0] < -0.9  # and away at an angle
-    assert reported(0.0, -0.8 * fast / 1.2) @ [0.0, 1.0] > 0.9
+    assert reported(0.0, -slow) @ [0.0, 1.0] > 0.9  # too slow to turn the front round
+    assert reported(0.0, -0.8 * slow / 1.2) @ [0.0, 1.0] > 0.9
     assert reported(0.0, -fast, back=True) @ [0.0, 1.0] > 0.9
     assert reported(fast, 0.0) @ [0.0, 1.0] > 0.9  # a side step: front and back both 90 degrees off
     # a walk entering the picture is taken within 0.7 s
-    assert reported(0.0, -0.7 * 1.2 * WALK_FACING_SPEED_M_S, seconds=0.7) @ [0.0, 1.0] < -0.9
+    assert reported(0.0, -0.7 * 1.2 * WALK_TURN_SPEED_M_S, seconds=0.7) @ [0.0, 1.0] < -0.9
 
 
 def test_a_walks_first_steps_are_turned_round_once_the_walk_sets_the_front(small_tree):

@@ -176,7 +176,7 @@ class BackgroundConfig:
     shadow_reach : int
         Pixels (Chebyshev) below and beside what the colour tests found within which a
         column's lowest pixels that only the texture test found are dropped if they are
-        darker than the background by no more than ``faint_shadow_ratio`` says and their
+        darker than the background but at ``faint_shadow_ratio`` of it or more, and their
         texture is weak (under ``texture_snr``): the contact shadow under a shoe on a
         weakly textured floor, which the texture test alone marks (see :func:`_peeled`).
         Other such pixels go within ``texture_radius`` only.

@@ -1344,21 +1344,22 @@ class Tracker:
         (t0, x0, z0), (t1, x1, z1) = walk[0], walk[-1]
         return math.hypot(x1 - x0, z1 - z0) > STANDING_MAX_SPEED_M_S * (t1 - t0)
 
-    def _motion_yaw(self, root: np.ndarray, speed: float = WALK_FACING_SPEED_M_S) -> float | None:
+    def _walk_motion(self, root: np.ndarray) -> tuple[float, float] | None:
         """Yaw (radians about +y, 0 = +z) of the root's motion over the last
-        :data:`WALK_FACING_WINDOW_S` to ``root`` (3,) where it walks on at ``speed`` m/s or
-        more (see :data:`WALK_FACING_SPEED_M_S`); else None."""
+        :data:`WALK_FACING_WINDOW_S` to ``root`` (3,), and the slower half's speed (m/s),
+        where it walks on (see :data:`WALK_FACING_SPEED_M_S`); else None."""
         if not self._walk or self._clock - self._walk[0][0] < 0.9 * WALK_FACING_WINDOW_S:
             return None
         t0, x0, z0 = self._walk[0]
         t1, x1, z1 = min(self._walk, key=lambda w: abs(w[0] - 0.5 * (t0 + self._clock)))
         halves = np.array([[x1 - x0, z1 - z0], [float(root[0]) - x1, float(root[2]) - z1]])
-        if np.any(np.hypot(*halves.T) <= speed * np.array([t1 - t0, self._clock - t1])):
+        speed = float(np.min(np.hypot(*halves.T) / np.maximum([t1 - t0, self._clock - t1], 1e-9)))
+        if speed <= WALK_FACING_SPEED_M_S:
             return None
         yaws = np.arctan2(halves[:, 0], halves[:, 1])
         if _angle(float(yaws[1] - yaws[0])) >= WALK_FACING_AGREE:
             return None
-        return math.atan2(*halves.sum(axis=0))
+        return math.atan2(*halves.sum(axis=0)), speed
 
     def _offset_m(self, off: np.ndarray, scale: float) -> np.ndarray:
         """(3,) world metres the canonical image offset ``off`` (dx, dy) px moves the subject by, at its depth."""
@@ -1609,9 +1610,9 @@ class Tracker:
             predicted = self._yaw_to_camera(res.root)
         else:
             predicted = self._facing + self._turn * self._dt
-        walk = self._motion_yaw(res.root)
-        if walk is not None and _angle(walk - predicted) > math.pi / 2 \
-                and self._motion_yaw(res.root, WALK_TURN_SPEED_M_S) is None:
+        motion = self._walk_motion(res.root)
+        walk = None if motion is None else motion[0]
+        if walk is not None and _angle(walk - predicted) > math.pi / 2 and motion[1] <= WALK_TURN_SPEED_M_S:
             walk = None  # too slow to turn the front round
         if walk is not None and min(_angle(yaw - walk), _angle(yaw_twin - walk)) < WALK_FACING_AGREE:
             predicted = walk  # not a side step: one of the two faces about the way it moves

@@ -333,15 +333,21 @@ def _peeled(mask: np.ndarray, colour: np.ndarray, radius: int, soft: np.ndarray 
         k = 2 * r + 1
         return cv2.dilate(colour.view(np.uint8), np.ones((k, k), np.uint8)) > 0
 
-    reach = mask & ~colour & near(radius)
+    loose = mask & ~colour
+    reach = loose & near(radius)
     if soft is not None and soft_radius > radius:
-        reach |= mask & ~colour & soft & near(soft_radius)
+        reach |= loose & soft & near(soft_radius)
         radius = soft_radius
     out = mask.copy()
+    h = mask.shape[0]
+    rows = np.arange(h)[:, None]
     for _ in range(radius):
-        below = np.ones_like(out)  # what lies beyond the picture's bottom is not known
-        below[:-1] = np.logical_or.accumulate(out[::-1], axis=0)[::-1][1:]
-        out &= ~(reach & ~below)
+        # each column's lowest pixel, unless on the picture's bottom row (what lies beyond is not known)
+        lowest = np.where(out.any(axis=0), h - 1 - np.argmax(out[::-1], axis=0), h - 1)
+        gone = reach & (rows == lowest) & (lowest < h - 1)
+        if not gone.any():
+            break  # nothing more to peel
+        out &= ~gone
     return out
 
 

@@ -1047,8 +1047,46 @@ def _frames(n: float) -> str:
     return "never" if n == float("inf") else f"{n:.0f} frame" + ("" if n == 1 else "s")
 
 
+def by_source(scenes: list[SceneResult]) -> list[tuple[str, int, int, dict]]:
+    """Accuracy over the scenes of held-out mocap clips and over those of scripted motions, apart.
+
+    The scripted motions start from the body model's own standing pose; the clips are
+    captured people's motion that the trees have not seen, the nearer guide to a new subject.
+
+    Parameters
+    ----------
+    scenes : list of SceneResult
+
+    Returns
+    -------
+    list of (label, scenes, frames, means)
+        ``means``: "mpjpe_mm", "pa_mpjpe_mm", "rel_mpjpe_mm" and "lost" (a fraction) over the
+        frames with a person, each scene weighted by its frames; a kind without scenes is left out.
+    """
+    out = []
+    for label, clip in (("held-out mocap clips", True), ("scripted motions", False)):
+        rs = [r for r in scenes if (r.scene.clip is not None) == clip and r.metrics.frames > 0]
+        if not rs:
+            continue
+        w = np.array([r.metrics.frames for r in rs], np.float64)
+        means = {}
+        for key in ("mpjpe_mm", "pa_mpjpe_mm", "rel_mpjpe_mm", "lost"):
+            v = np.array([getattr(r.metrics, key) for r in rs], np.float64)
+            ok = np.isfinite(v)
+            means[key] = float(np.average(v[ok], weights=w[ok])) if ok.any() else float("nan")
+        out.append((label, len(rs), int(w.sum()), means))
+    return out
+
+
 def _targets(result: BenchResult) -> list[str]:
     out = []
+    kinds = by_source(result.scenes)
+    if len(kinds) == 2:
+        out.append("by source: " + "; ".join(
+            f"{label} ({n} scene{'' if n == 1 else 's'}, {frames} frames) MPJPE {_f(m['mpjpe_mm'])} mm, PA {_f(m['pa_mpjpe_mm'])}, "
+            f"pelvis-rel. {_f(m['rel_mpjpe_mm'])}, lost {_f(100 * m['lost'])}%" for label, n, frames, m in kinds)
+            + " (the clips: captured motion the trees have not seen, the nearer guide to a new subject; "
+            "the scripted motions start from the body model's own standing pose)")
     if result.live is not None and result.overall is not None:
         a, b = result.overall, result.live
         out.append(f"live output (`track --lag 0`, as from a camera: causal smoothing, no delay) over all scenes: "
@@ -1227,6 +1265,7 @@ def _results_json(result: BenchResult) -> dict:
         "overall": result.overall.as_dict() if result.overall else None,
         "overall_lag_s": FILE_LAG_S,
         "live": {"lag_s": LIVE_LAG_S, **result.live.as_dict()} if result.live else None,
+        "by_source": [{"source": label, "scenes": n, "frames": frames, **m} for label, n, frames, m in by_source(result.scenes)],
         "timing_ms": [{"name": n, "min": lo, "max": hi, "avg": avg} for n, lo, hi, avg in result.timing],
         "scenes": [{"scene": asdict(r.scene), "metrics": r.metrics.as_dict(), "gestures": r.gestures,
                     "frame_error_mm": [None if not math.isfinite(v) else round(v * 1e3, 1)

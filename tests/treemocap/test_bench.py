@@ -1,4 +1,5 @@
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -197,6 +198,33 @@ def test_cli_rejects_an_unknown_scene(tmp_path):
     assert "nope" in r.output
 
 
+def _scene_result(name, *, clip=None, motion=None, frames, mpjpe, lost=0.0):
+    m = bench.ev.Metrics(frames=frames, found=1.0, mpjpe_mm=mpjpe, pa_mpjpe_mm=mpjpe / 2, median_mm=mpjpe,
+                         error_2d_px=1.0, pck=1.0, lost=lost, front_back_ok=1.0, recovery_frames=None,
+                         rel_mpjpe_mm=mpjpe - 10)
+    z = np.zeros(frames)
+    return bench.SceneResult(BenchScene(name, clip=clip, motion=motion, body="W01"), m, z, np.zeros((frames, 15)),
+                             {}, z.astype(bool), 30.0, None)
+
+
+def test_by_source_weighs_each_kind_by_its_frames():
+    scenes = [_scene_result("a", clip="02_02", frames=100, mpjpe=200.0, lost=0.5),
+              _scene_result("b", clip="05_03", frames=300, mpjpe=100.0),
+              _scene_result("c", motion="arm_swing", frames=50, mpjpe=40.0),
+              _scene_result("d", motion="crouch", frames=0, mpjpe=float("nan"))]
+    (clips, n, frames, m), (scripted, n2, frames2, m2) = bench.by_source(scenes)
+    assert (clips, n, frames) == ("held-out mocap clips", 2, 400)
+    assert m["mpjpe_mm"] == pytest.approx(125.0) and m["rel_mpjpe_mm"] == pytest.approx(115.0)
+    assert m["pa_mpjpe_mm"] == pytest.approx(62.5) and m["lost"] == pytest.approx(0.125)
+    assert (scripted, n2, frames2) == ("scripted motions", 1, 50) and m2["mpjpe_mm"] == pytest.approx(40.0)
+    assert bench.by_source(scenes[2:]) == [("scripted motions", 1, 50, m2)]
+    result = SimpleNamespace(live=None, overall=None, other_trees=[], scenes=scenes)
+    (line,) = bench._targets(result)
+    assert line.startswith("by source: held-out mocap clips (2 scenes, 400 frames) MPJPE 125 mm, PA 62")
+    assert "scripted motions (1 scene, 50 frames) MPJPE 40 mm" in line
+    assert bench._targets(SimpleNamespace(live=None, overall=None, other_trees=[], scenes=scenes[2:])) == []
+
+
 # --- end to end -----------------------------------------------------------------------------
 
 
@@ -234,6 +262,7 @@ def test_quick_bench_writes_the_report(tiny_mocap, tmp_path):
     # the live pass: every scene again without the delay, its line beside the table's
     assert data["overall_lag_s"] == FILE_LAG_S and data["live"]["lag_s"] == 0.0
     assert data["live"]["frames"] == data["overall"]["frames"]
+    assert [k["source"] for k in data["by_source"]] == ["scripted motions"]  # the quick scenes are scripted
     assert "`track --lag 0`" in text
     # the scenes again with the tree clustered from the next seed, beside the table's
     (other,) = data["other_trees"]

@@ -124,7 +124,8 @@ HEAD_OFFSET_M = 0.12
 #: The held depth is a robust straight line (:func:`local_depth`) through the depth readings
 #: of the last DEPTH_WINDOW_S seconds, time-weighted with that standard deviation, where at
 #: least half of its frames have one; else, and on the size's reading, the reading's weight
-#: against the held depth, nearer and further than it (a lost foot reads far).
+#: against the held depth, nearer and further than it (a lost foot reads far), per frame at
+#: MOTION_SIGMA_FPS (:func:`per_frame_gain`).
 DEPTH_WINDOW_S = 0.5
 DEPTH_SMOOTHING = 0.4
 DEPTH_SMOOTHING_AWAY = 0.15
@@ -254,7 +255,8 @@ FRESH_YAW = math.radians(45.0)
 #: Front/back choice: a body and its twin closer than FACING_SPLIT (seen nearly side on)
 #: are not told apart; otherwise the twin must face the predicted front by FACING_MARGIN
 #: more closely to be reported. The predicted front follows each reported one by
-#: FACING_GAIN and turns at a rate smoothed by TURN_GAIN, never faster than MAX_TURN_RAD_S.
+#: FACING_GAIN and turns at a rate smoothed by TURN_GAIN (both per frame at MOTION_SIGMA_FPS:
+#: :func:`per_frame_gain`), never faster than MAX_TURN_RAD_S.
 FACING_SPLIT = math.radians(60.0)
 FACING_MARGIN = math.radians(10.0)
 #: A subject whose root moved faster than WALK_FACING_SPEED_M_S over each half of the last
@@ -385,6 +387,14 @@ class TrackerConfig:
             raise ValueError(f"depth_lean_kept must be in [0, 1], got {self.depth_lean_kept}")
         if not (self.smooth_hz >= 0.0 and self.smooth_beta >= 0.0):
             raise ValueError(f"smooth_hz and smooth_beta must be >= 0, got {self.smooth_hz}, {self.smooth_beta}")
+
+
+def per_frame_gain(gain: float, dt: float) -> float:
+    """The share of a step to take in a frame ``dt`` seconds long, for ``gain`` per frame at
+    ``MOTION_SIGMA_FPS``: so a track follows its readings as fast in time at any frame rate
+    (two frames at 60 fps take the share one frame at 30 fps does; one frame at 15 fps, that
+    of two)."""
+    return 1.0 - (1.0 - gain) ** (dt * MOTION_SIGMA_FPS)
 
 
 def _descendants(joint: int) -> np.ndarray:
@@ -813,7 +823,7 @@ class Tracker:
             t = recent[:, 0] - self._clock
             target = local_depth(t, recent[:, 1], np.exp(-0.5 * (t / DEPTH_WINDOW_S) ** 2))
         else:
-            rate = DEPTH_SMOOTHING if reading < self._depth else DEPTH_SMOOTHING_AWAY
+            rate = per_frame_gain(DEPTH_SMOOTHING if reading < self._depth else DEPTH_SMOOTHING_AWAY, self._dt)
             target = self._depth + rate * (reading - self._depth)
         limit = (MAX_SIZED_SPEED_M_S if sized else MAX_SPEED_M_S) * self._dt
         return self._depth + float(np.clip(target - self._depth, -limit, limit))
@@ -1626,10 +1636,11 @@ class Tracker:
         if self._facing is None:
             self._facing, self._turn = yaw, 0.0
         else:
-            step = FACING_GAIN * float(wrap_angles(yaw - predicted))
+            step = per_frame_gain(FACING_GAIN, self._dt) * float(wrap_angles(yaw - predicted))
             self._facing = predicted + step
             rate = np.clip(self._turn + step / self._dt, -MAX_TURN_RAD_S, MAX_TURN_RAD_S)
-            self._turn = float((1.0 - TURN_GAIN) * self._turn + TURN_GAIN * rate)
+            gain = per_frame_gain(TURN_GAIN, self._dt)
+            self._turn = float((1.0 - gain) * self._turn + gain * rate)
         self._heading = float(wrap_angles(self._facing - self._yaw_to_camera(res.root)))
         return twin
 

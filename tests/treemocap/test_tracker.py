@@ -10,7 +10,17 @@ from treemocap.render import render_silhouettes
 from treemocap.skeleton import CONTRACT_NAMES, contract_joints, forward_kinematics
 from treemocap.tracker import (GIRTH_FRAMES, MAX_FIT_DISTANCE, RELOCK_FRAMES, SCALE_FRAMES, SHADOW_REACH_M,
                                SIDEWAYS_MIN_PX, SIZE_RISE_FRAMES, Tracker, TrackerConfig, contact_by_heading,
-                               estimate_height, median_column, occluded_mask, sideways, standing_silhouette)
+                               estimate_height, median_column, occluded_mask, per_frame_gain, sideways,
+                               standing_silhouette)
+
+
+@given(st.floats(0.01, 0.99), st.sampled_from([1 / 15, 1 / 25, 1 / 30, 1 / 60]), st.integers(2, 4))
+def test_a_gain_takes_the_same_share_per_second_at_any_frame_rate(gain, dt, n):
+    # n frames of dt / n leave what one frame of dt leaves; at 30 fps the gain is as given
+    left = (1.0 - per_frame_gain(gain, dt / n)) ** n
+    assert left == pytest.approx(1.0 - per_frame_gain(gain, dt), rel=1e-9)
+    assert per_frame_gain(gain, 1 / 30) == pytest.approx(gain, rel=1e-12)
+    assert per_frame_gain(gain, 1 / 15) > gain > per_frame_gain(gain, 1 / 60)
 
 
 #: For :func:`_sequence`'s clips, which are in the small tree: the tree holds their leans

@@ -1083,8 +1083,9 @@ def _targets(result: BenchResult) -> list[str]:
     kinds = by_source(result.scenes)
     if len(kinds) == 2:
         out.append("by source: " + "; ".join(
-            f"{label} ({n} scene{'' if n == 1 else 's'}, {frames} frames) MPJPE {_f(m['mpjpe_mm'])} mm, PA {_f(m['pa_mpjpe_mm'])}, "
-            f"pelvis-rel. {_f(m['rel_mpjpe_mm'])}, lost {_f(100 * m['lost'])}%" for label, n, frames, m in kinds)
+            f"{label} ({n} scene{'' if n == 1 else 's'}, {frames} frames) MPJPE {_f(m['mpjpe_mm'])} mm, "
+            f"PA {_f(m['pa_mpjpe_mm'])}, pelvis-rel. {_f(m['rel_mpjpe_mm'])}, lost {_f(100 * m['lost'])}%"
+            for label, n, frames, m in kinds)
             + " (the clips: captured motion the trees have not seen, the nearer guide to a new subject; "
             "the scripted motions start from the body model's own standing pose)")
     if result.live is not None and result.overall is not None:
@@ -1265,7 +1266,8 @@ def _results_json(result: BenchResult) -> dict:
         "overall": result.overall.as_dict() if result.overall else None,
         "overall_lag_s": FILE_LAG_S,
         "live": {"lag_s": LIVE_LAG_S, **result.live.as_dict()} if result.live else None,
-        "by_source": [{"source": label, "scenes": n, "frames": frames, **m} for label, n, frames, m in by_source(result.scenes)],
+        "by_source": [{"source": label, "scenes": n, "frames": frames, **m}
+                      for label, n, frames, m in by_source(result.scenes)],
         "timing_ms": [{"name": n, "min": lo, "max": hi, "avg": avg} for n, lo, hi, avg in result.timing],
         "scenes": [{"scene": asdict(r.scene), "metrics": r.metrics.as_dict(), "gestures": r.gestures,
                     "frame_error_mm": [None if not math.isfinite(v) else round(v * 1e3, 1)

@@ -220,7 +220,7 @@ ARM_GROUP_CELL_M = 0.35
 ARM_GROUPS_TRIED = 3
 ARM_RESCUE_PX = 20
 ARM_RESCUE_DIST_PX = 2.0
-ARM_LIBRARY_GAIN = 0.2
+ARM_LIBRARY_GAIN = 0.1
 #: A cast shadow on the floor reaches at most this far behind the subject's ground point, m;
 #: unsure pixels (:meth:`Tracker.process_mask`) over nearer floor are taken as background.
 SHADOW_REACH_M = 1.0

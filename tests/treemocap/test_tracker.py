@@ -727,6 +727,24 @@ def test_library_arm_rescues_an_arm_the_chosen_pose_lacks(small_tree):
     assert np.allclose(joints, contract_joints(forward_kinematics(body.skeleton, pose[None])[0])[0])
 
 
+def test_library_arm_stays_when_it_gains_a_tenth(small_tree, monkeypatch):
+    """A library arm that lowers the distance by 12% is taken (a raised forearm beside the
+    head, validation wave, gained that much and was left out at a 20% gain); by 8%, not."""
+    from treemocap.render import render_coverage
+    from treemocap.silhouette import mask_distances
+    from treemocap.tracker import LIMB_CHANNELS, LIMB_LEVEL
+
+    tr, body, base, seen = _library_case(small_tree)
+    fw = _observed(tr, body, seen)
+    cover = render_coverage(body, base[None], tr._limb_cam, tr._rest_bits) != 0
+    d_base = float(mask_distances(fw, LIMB_LEVEL, cover, (0, 0))[0])
+    for gain, taken in ((0.12, True), (0.08, False)):
+        monkeypatch.setattr(tr, "_library_arm", lambda *a, g=gain: (
+            (1.0 - g) * d_base, seen[LIMB_CHANNELS[1]]) if a[3] == 1 else None)
+        pose, _ = tr._refine_limbs(fw, 0, np.zeros(2), np.zeros(0, np.int64))
+        assert np.allclose(pose[LIMB_CHANNELS[1]], seen[LIMB_CHANNELS[1]]) == taken, gain
+
+
 def test_library_arm_is_scored_with_the_parts_a_donor_mended(small_tree):
     """Legs a donor mends miss more of the silhouette than the arm: scored on the chosen pose
     as it came, the library's arm would gain too small a share of the distance to be taken."""

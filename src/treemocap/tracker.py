@@ -221,6 +221,14 @@ ARM_GROUPS_TRIED = 3
 ARM_RESCUE_PX = 20
 ARM_RESCUE_DIST_PX = 2.0
 ARM_LIBRARY_GAIN = 0.1
+#: The tree holds each pose at two headings only (:mod:`treemocap.mocap`), so the chosen one
+#: may come turned from the subject's while its parts fit: where the refined pose's distance
+#: at LIMB_LEVEL stays over HEADING_RETRY_DISTANCE, the refinement is repeated on the tree
+#: pose turned about the vertical by each of HEADING_RETRY_DEG, and a turned result that
+#: lowers the distance by HEADING_RETRY_GAIN is taken.
+HEADING_RETRY_DISTANCE = 0.08
+HEADING_RETRY_DEG = (-30.0, -15.0, 15.0, 30.0)
+HEADING_RETRY_GAIN = 0.05
 #: A cast shadow on the floor reaches at most this far behind the subject's ground point, m;
 #: unsure pixels (:meth:`Tracker.process_mask`) over nearer floor are taken as background.
 SHADOW_REACH_M = 1.0
@@ -1472,7 +1480,9 @@ class Tracker:
         it; if the swaps together score worse than the best one alone, that one is kept.
         Where the result still leaves an arm's worth of the silhouette unexplained, the arms
         are also tried from the arm library (:func:`arm_library`) on the pose with those
-        swaps, so that a part a donor mended does not hide what the arm gains.
+        swaps, so that a part a donor mended does not hide what the arm gains. Where the
+        result still fits poorly, the whole refinement is tried again on the tree pose turned
+        by each of :data:`HEADING_RETRY_DEG` (see there).
 
         Returns
         -------
@@ -1481,8 +1491,23 @@ class Tracker:
         joints : (15, 3) float64 ndarray
             Its contract joints, metres.
         """
+        from .mocap import rotate_heading
+
+        chosen = self.tree.poses[pose_i].astype(np.float64)
+        pose, joints, d = self._refined(fw, chosen, pose_i, off, cands)
+        if d > HEADING_RETRY_DISTANCE:
+            for turn in np.radians(HEADING_RETRY_DEG):
+                turned = rotate_heading(chosen[None], turn, move_position=False)[0]
+                found = self._refined(fw, turned, pose_i, off, cands)
+                if found[2] < (1.0 - HEADING_RETRY_GAIN) * d:
+                    pose, joints, d = found
+        return pose, joints
+
+    def _refined(self, fw, base: np.ndarray, pose_i: int, off: np.ndarray, cands: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+        """:meth:`_refine_limbs`' part swaps on ``base`` (78,), tree pose ``pose_i`` or it turned:
+        the pose, its contract joints and its distance at :data:`LIMB_LEVEL`."""
         tree = self.tree
-        base = tree.poses[pose_i].astype(np.float64)
         cands = cands[cands != pose_i]
         shift = tuple(np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64))
         donors = tree.poses[cands].astype(np.float64)
@@ -1532,14 +1557,18 @@ class Tracker:
                 if self._unexplained(fw, sil[0], shift) is None:
                     break
         if not swaps:
-            return base, tree.joints[pose_i].astype(np.float64)
+            unturned = np.array_equal(base, tree.poses[pose_i].astype(np.float64))
+            joints = tree.joints[pose_i].astype(np.float64) if unturned \
+                else contract_joints(forward_kinematics(self._body.skeleton, base[None])[0])[0]
+            return base, joints, float(d[0])
+        d_out = float(mask_distances(fw, LIMB_LEVEL, sil, shift)[0])
         if len(swaps) > 1:
-            together = mask_distances(fw, LIMB_LEVEL, sil, shift)[0]
             k = min(swaps, key=lambda i: swaps[i][0])
-            if together > swaps[k][0]:
+            if d_out > swaps[k][0]:
                 best = base.copy()
                 best[LIMB_CHANNELS[k]] = swaps[k][1]
-        return best, contract_joints(forward_kinematics(self._body.skeleton, best[None])[0])[0]
+                d_out = float(swaps[k][0])
+        return best, contract_joints(forward_kinematics(self._body.skeleton, best[None])[0])[0], d_out
 
     def _with_rest(self, limb, trials: np.ndarray, cover: np.ndarray, k: int) -> np.ndarray:
         """Silhouettes (N, h, w) of part ``k`` posed by ``trials`` over the rest of the body in ``cover``."""

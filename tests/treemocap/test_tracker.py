@@ -745,6 +745,30 @@ def test_library_arm_stays_when_it_gains_a_tenth(small_tree, monkeypatch):
         assert np.allclose(pose[LIMB_CHANNELS[1]], seen[LIMB_CHANNELS[1]]) == taken, gain
 
 
+def test_a_pose_the_tree_holds_at_another_heading_is_turned_to_the_silhouette(small_tree):
+    """The tree holds a pose at one heading; seen turned 30 degrees it fits poorly, and the
+    refinement tried on it turned reports it turned as seen."""
+    from treemocap.mocap import heading, rotate_heading
+    from treemocap.render import render_coverage
+    from treemocap.silhouette import mask_distances
+    from treemocap.tracker import HEADING_RETRY_DISTANCE, LIMB_LEVEL
+
+    body = get_body("M04")
+    tr = Tracker(small_tree, default_camera(), TrackerConfig())
+    picks = np.arange(0, small_tree.n_poses, max(1, small_tree.n_poses // 12))
+    poses = small_tree.poses[picks].astype(np.float64)
+    seen = rotate_heading(poses, np.radians(30.0), move_position=False)
+    own = render_coverage(body, poses, tr._limb_cam, tr._rest_bits) != 0
+    fws = [_observed(tr, body, p) for p in seen]
+    d = np.array([mask_distances(fw, LIMB_LEVEL, own[k:k + 1], (0, 0))[0] for k, fw in enumerate(fws)])
+    k = int(np.argmax(d))
+    assert d[k] > HEADING_RETRY_DISTANCE  # the case the retry is for
+    pose, joints = tr._refine_limbs(fws[k], int(picks[k]), np.zeros(2), np.zeros(0, np.int64))
+    turn = np.degrees(heading(pose[None])[0] - heading(poses[k:k + 1])[0])
+    assert abs((turn + 180.0) % 360.0 - 180.0 - 30.0) < 1e-6, turn
+    assert np.allclose(joints, contract_joints(forward_kinematics(body.skeleton, pose[None])[0])[0])
+
+
 def test_library_arm_is_scored_with_the_parts_a_donor_mended(small_tree):
     """Legs a donor mends miss more of the silhouette than the arm: scored on the chosen pose
     as it came, the library's arm would gain too small a share of the distance to be taken."""

@@ -1494,19 +1494,20 @@ class Tracker:
         from .mocap import rotate_heading
 
         chosen = self.tree.poses[pose_i].astype(np.float64)
-        pose, joints, d = self._refined(fw, chosen, pose_i, off, cands)
+        pose, joints, d = self._refined(fw, chosen, self.tree.joints[pose_i].astype(np.float64), pose_i, off, cands)
         if d > HEADING_RETRY_DISTANCE:
             for turn in np.radians(HEADING_RETRY_DEG):
                 turned = rotate_heading(chosen[None], turn, move_position=False)[0]
-                found = self._refined(fw, turned, pose_i, off, cands)
+                found = self._refined(fw, turned, None, pose_i, off, cands)
                 if found[2] < (1.0 - HEADING_RETRY_GAIN) * d:
                     pose, joints, d = found
         return pose, joints
 
-    def _refined(self, fw, base: np.ndarray, pose_i: int, off: np.ndarray, cands: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, float]:
-        """:meth:`_refine_limbs`' part swaps on ``base`` (78,), tree pose ``pose_i`` or it turned:
-        the pose, its contract joints and its distance at :data:`LIMB_LEVEL`."""
+    def _refined(self, fw, base: np.ndarray, base_joints: np.ndarray | None, pose_i: int, off: np.ndarray,
+                 cands: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """:meth:`_refine_limbs`' part swaps on ``base`` (78,), tree pose ``pose_i`` or it turned
+        (``base_joints``: its contract joints, or None to compute them): the pose, its contract
+        joints and its distance at :data:`LIMB_LEVEL`."""
         tree = self.tree
         cands = cands[cands != pose_i]
         shift = tuple(np.round(np.asarray(off, float) / 2 ** (2 - LIMB_LEVEL)).astype(np.int64))
@@ -1557,17 +1558,19 @@ class Tracker:
                 if self._unexplained(fw, sil[0], shift) is None:
                     break
         if not swaps:
-            unturned = np.array_equal(base, tree.poses[pose_i].astype(np.float64))
-            joints = tree.joints[pose_i].astype(np.float64) if unturned \
-                else contract_joints(forward_kinematics(self._body.skeleton, base[None])[0])[0]
-            return base, joints, float(d[0])
-        d_out = float(mask_distances(fw, LIMB_LEVEL, sil, shift)[0])
+            if base_joints is None:
+                base_joints = contract_joints(forward_kinematics(self._body.skeleton, base[None])[0])[0]
+            return base, base_joints, float(d[0])
+        # one swap was scored on the whole pose as it is; several are scored together
+        k = min(swaps, key=lambda i: swaps[i][0])
+        d_out = float(swaps[k][0])
         if len(swaps) > 1:
-            k = min(swaps, key=lambda i: swaps[i][0])
-            if d_out > swaps[k][0]:
+            together = float(mask_distances(fw, LIMB_LEVEL, sil, shift)[0])
+            if together > d_out:
                 best = base.copy()
                 best[LIMB_CHANNELS[k]] = swaps[k][1]
-                d_out = float(swaps[k][0])
+            else:
+                d_out = together
         return best, contract_joints(forward_kinematics(self._body.skeleton, best[None])[0])[0], d_out
 
     def _with_rest(self, limb, trials: np.ndarray, cover: np.ndarray, k: int) -> np.ndarray:

@@ -359,7 +359,9 @@ class TrackerConfig:
         How fast the cutoff rises with speed, Hz per m/s: fast motion is followed with
         little lag, jitter at rest is removed.
     frontal_bias : float
-        Concentration of the uniform prior towards facing the camera (0 = uniform).
+        Concentration of the uniform prior towards facing the camera (0 = uniform, the
+        default: after the first frame a bias towards the front drags a subject turned
+        20 degrees towards facing the camera, and its arms with it).
     initial_bias : float
         The same for the first frame of a track (people start facing the camera; the
         silhouette alone cannot tell front from back).
@@ -382,7 +384,7 @@ class TrackerConfig:
     unsure_weight: float = DEFAULT_UNSURE_WEIGHT
     smooth_hz: float = 0.5
     smooth_beta: float = 0.25
-    frontal_bias: float = 3.0
+    frontal_bias: float = 0.0
     initial_bias: float = 8.0
     depth_lean_kept: float = 0.5
 

@@ -902,7 +902,7 @@ def test_depth_of_a_person_close_to_a_webcam_at_head_height(close_tree, close_ca
         assert r.joints_3d is not None, i
         depth.append(close_camera.world_to_camera(r.root)[2] - close_camera.world_to_camera(poses[i, :3])[2])
     assert abs(depth[0]) < 0.25, depth
-    assert np.abs(depth).max() < 0.35, depth  # it drifts nearer over the last frames (-0.29 to -0.31 m)
+    assert np.abs(depth).max() < 0.35, depth  # it drifts nearer over the last frames: -0.31 m (-0.29 with frontal_bias 3)
 
 
 def test_a_person_entering_at_the_side_is_ranged_once_inside(small_tree, shared_mocap):

@@ -965,7 +965,7 @@ def _f(v, fmt: str = ".0f") -> str:
 
 
 SCENE_COLUMNS = ("scene", "source", "body / tracked", "frames", "MPJPE mm", "PA-MPJPE mm", "pelvis-rel. mm", "2D px",
-                 "PCK@0.5head", "lost %", "accel err mm/f²", "front/back %", "recovery frames")
+                 "PCK@0.5head", "lost %", "accel err mm/f²", "front/back %", "heading °", "recovery frames")
 _COLUMNS_ABOUT = ("Errors over the 15 contract joints in the frames with a person: *MPJPE*, the mean distance "
                   "in world metres; *PA-MPJPE*, after the similarity (rotation, scale, shift) that best aligns "
                   "each frame's estimate to the truth; *pelvis-rel.*, with both pelvises moved to the origin "
@@ -973,6 +973,7 @@ _COLUMNS_ABOUT = ("Errors over the 15 contract joints in the frames with a perso
                   f"{ev.PCK_FRACTION:g} head length; *lost*, frames over {ev.LOST_M * 1e3:.0f} mm or without an "
                   "estimate; *accel err*, how far the joints' acceleration is from the truth's (jitter), mm per "
                   "frame squared; *front/back*, frames whose estimated front lies within 90 degrees of the true one; "
+                  "*heading*, the median angle between the estimated and the true front, degrees; "
                   f"*recovery*, frames after a forced loss until the error is under {ev.RECOVERED_M * 1e3:.0f} mm.")
 GESTURE_COLUMNS = ("scene", "from the true poses", "from the tracked poses", "matched", "missed", "extra")
 _GESTURE_ABOUT = ("The game's gesture recognizer (`treemocap gestures`) run on each scene's true poses and on "
@@ -982,9 +983,10 @@ _GESTURE_ABOUT = ("The game's gesture recognizer (`treemocap gestures`) run on e
 
 def scene_rows(result: BenchResult) -> list[list[str]]:
     """The headline table: one row per scene and one for all scenes together."""
-    def cells(m) -> list[str]:  # SCENE_COLUMNS from "frames" to "front/back %"
+    def cells(m) -> list[str]:  # SCENE_COLUMNS from "frames" to "heading °"
         return [str(m.frames), _f(m.mpjpe_mm), _f(m.pa_mpjpe_mm), _f(m.rel_mpjpe_mm), _f(m.error_2d_px, ".1f"),
-                _f(m.pck, ".2f"), _f(100 * m.lost), _f(m.accel_mm, ".1f"), _f(100 * m.front_back_ok)]
+                _f(m.pck, ".2f"), _f(100 * m.lost), _f(m.accel_mm, ".1f"), _f(100 * m.front_back_ok),
+                _f(m.heading_deg)]
 
     rows = [[r.scene.name, r.scene.source, f"{r.scene.body} / {r.scene.tracked_body}", *cells(r.metrics),
              _f(r.metrics.recovery_frames)] for r in result.scenes]

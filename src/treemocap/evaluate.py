@@ -103,6 +103,23 @@ def facing(joints: np.ndarray) -> np.ndarray:
     return f / np.maximum(np.linalg.norm(f, axis=-1, keepdims=True), 1e-9)
 
 
+def heading_error(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Angle between the estimated and the true body fronts about the vertical (:func:`facing`).
+
+    Parameters
+    ----------
+    pred, truth : (F, 15, 3) float ndarray
+        World metres, NaN rows where missing.
+
+    Returns
+    -------
+    (F,) float64 ndarray
+        Degrees in [0, 180]; NaN where either is missing.
+    """
+    c = (facing(np.asarray(pred, np.float64)) * facing(np.asarray(truth, np.float64))).sum(-1)
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
 @dataclass(frozen=True)
 class Metrics:
     """Accuracy over one sequence (frames where the truth has a person)."""
@@ -120,6 +137,7 @@ class Metrics:
     relock_frames: float | None = None  # ... until error is back to the median before the loss
     accel_mm: float = float("nan")  # acceleration error, mm per frame^2 (see :func:`acceleration_error`)
     rel_mpjpe_mm: float = float("nan")  # MPJPE of the joints relative to the pelvis (the pose, not its place)
+    heading_deg: float = float("nan")  # median angle between the estimated and the true front (:func:`heading_error`)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -201,7 +219,8 @@ def evaluate(pred3: np.ndarray, truth3: np.ndarray, *, pred2: np.ndarray | None 
     head = 2.0 * np.linalg.norm(truth3[:, _I["head"]] - truth3[:, _I["neck"]], axis=-1)
     pck = (joint_err[both] <= PCK_FRACTION * head[both, None]).mean() if both.any() else float("nan")
     lost = (~has_pred[has_truth] | (err[has_truth] > LOST_M)).mean() if n else float("nan")
-    fb = ((facing(pred3[both]) * facing(truth3[both])).sum(-1) > 0).mean() if both.any() else float("nan")
+    turn = heading_error(pred3[both], truth3[both])
+    fb = float((turn < 90.0).mean()) if both.any() else float("nan")
     rel = relative_error(pred3, truth3)
     accel = acceleration_error(pred3, truth3)
     accel_mm = float(np.nanmean(accel) * 1e3) if np.isfinite(accel).any() else float("nan")
@@ -217,7 +236,8 @@ def evaluate(pred3: np.ndarray, truth3: np.ndarray, *, pred2: np.ndarray | None 
                    float(np.mean(pa) * 1e3) if pa else float("nan"),
                    float(np.nanmedian(err[both]) * 1e3) if both.any() else float("nan"),
                    float(e2), float(pck), float(lost), float(fb), rec, relock, accel_mm,
-                   float(np.mean(rel[both]) * 1e3) if both.any() else float("nan"))
+                   float(np.mean(rel[both]) * 1e3) if both.any() else float("nan"),
+                   float(np.median(turn)) if both.any() else float("nan"))
 
 
 def _frames_until(err: np.ndarray, has_pred: np.ndarray, after: np.ndarray, last: int, level: float) -> float:
@@ -240,5 +260,5 @@ def metrics_line(m: Metrics) -> str:
     return (f"MPJPE {m.mpjpe_mm:.0f} mm (PA {m.pa_mpjpe_mm:.0f} mm, pelvis-relative {m.rel_mpjpe_mm:.0f} mm, "
             f"median {m.median_mm:.0f} mm), "
             f"2D {m.error_2d_px:.1f} px, PCK@0.5head {m.pck:.2f}, lost {100 * m.lost:.0f}% of "
-            f"{m.frames} frames, front/back right {100 * m.front_back_ok:.0f}%, "
+            f"{m.frames} frames, front/back right {100 * m.front_back_ok:.0f}%, heading {m.heading_deg:.0f} deg off (median), "
             f"acceleration error {m.accel_mm:.1f} mm/frame^2{rec}")

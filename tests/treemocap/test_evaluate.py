@@ -23,6 +23,18 @@ def test_procrustes_undoes_a_similarity(angle, scale, seed):
     np.testing.assert_allclose(ev.procrustes_align(pred, truth), truth, atol=1e-9)
 
 
+@settings(max_examples=30, deadline=None)
+@given(turn=st.floats(-179.0, 179.0), lean=st.floats(-30.0, 30.0), scale=st.floats(0.5, 2.0))
+def test_heading_error_is_the_turn_about_the_vertical(turn, lean, scale):
+    truth = _standing(1)
+    a, b = np.radians(turn), np.radians(lean)
+    yaw = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    pitch = np.array([[1, 0, 0], [0, np.cos(b), -np.sin(b)], [0, np.sin(b), np.cos(b)]])
+    pred = scale * (truth - truth[:, :1]) @ (yaw @ pitch).T + [0.3, 0.0, -0.2]  # leaning, sized, moved
+    assert np.isclose(ev.heading_error(pred, truth)[0], abs(turn), atol=1e-6)
+    assert np.isclose(ev.heading_error(truth, pred)[0], abs(turn), atol=1e-6)
+
+
 def test_errors_lost_and_recovery_of_a_known_sequence():
     truth = _standing(20)
     pred = truth.copy()
@@ -40,7 +52,19 @@ def test_errors_lost_and_recovery_of_a_known_sequence():
     assert np.isclose(m.lost, (3 + 2) / 20)
     assert m.recovery_frames == 5  # frame 12 is the first under 100 mm
     assert m.relock_frames == 3  # frame 10 is back to the 120 mm median before the loss
-    assert m.front_back_ok == 1.0
+    assert m.front_back_ok == 1.0 and np.isclose(m.heading_deg, 0.0, atol=1e-6)
+
+
+def test_front_back_and_heading_of_turned_frames():
+    truth = _standing(4)
+    pred = truth.copy()
+    for f, turn in enumerate((20.0, 100.0, 170.0)):  # frame 3 stays right
+        a = np.radians(turn)
+        R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        pred[f] = (truth[f] - truth[f, 0]) @ R.T + truth[f, 0]
+    m = ev.evaluate(pred, truth)
+    assert m.front_back_ok == 0.5  # 20 and 0 degrees within 90 of the truth, 100 and 170 not
+    assert np.isclose(m.heading_deg, 60.0)  # the median of 0, 20, 100, 170
 
 
 def test_recovery_is_none_without_a_loss_and_inf_when_never():

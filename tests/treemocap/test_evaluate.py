@@ -13,13 +13,17 @@ def _standing(n: int) -> np.ndarray:
     return np.repeat(contract_joints(forward_kinematics(get_body("M04").skeleton, p)[0]), n, axis=0)
 
 
+def _about_y(angle: float) -> np.ndarray:
+    """(3, 3) rotation about world +y by ``angle`` radians."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
 @settings(max_examples=30, deadline=None)
 @given(angle=st.floats(-np.pi, np.pi), scale=st.floats(0.5, 2.0), seed=st.integers(0, 2**31))
 def test_procrustes_undoes_a_similarity(angle, scale, seed):
     truth = _standing(1)[0]
-    c, s = np.cos(angle), np.sin(angle)
-    R = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-    pred = scale * truth @ R.T + np.random.default_rng(seed).normal(size=3)
+    pred = scale * truth @ _about_y(angle).T + np.random.default_rng(seed).normal(size=3)
     np.testing.assert_allclose(ev.procrustes_align(pred, truth), truth, atol=1e-9)
 
 
@@ -27,8 +31,8 @@ def test_procrustes_undoes_a_similarity(angle, scale, seed):
 @given(turn=st.floats(-179.0, 179.0), lean=st.floats(-30.0, 30.0), scale=st.floats(0.5, 2.0))
 def test_heading_error_is_the_turn_about_the_vertical(turn, lean, scale):
     truth = _standing(1)
-    a, b = np.radians(turn), np.radians(lean)
-    yaw = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    b = np.radians(lean)
+    yaw = _about_y(np.radians(turn))
     pitch = np.array([[1, 0, 0], [0, np.cos(b), -np.sin(b)], [0, np.sin(b), np.cos(b)]])
     pred = scale * (truth - truth[:, :1]) @ (yaw @ pitch).T + [0.3, 0.0, -0.2]  # leaning, sized, moved
     assert np.isclose(ev.heading_error(pred, truth)[0], abs(turn), atol=1e-6)
@@ -59,9 +63,7 @@ def test_front_back_and_heading_of_turned_frames():
     truth = _standing(4)
     pred = truth.copy()
     for f, turn in enumerate((20.0, 100.0, 170.0)):  # frame 3 stays right
-        a = np.radians(turn)
-        R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-        pred[f] = (truth[f] - truth[f, 0]) @ R.T + truth[f, 0]
+        pred[f] = (truth[f] - truth[f, 0]) @ _about_y(np.radians(turn)).T + truth[f, 0]
     m = ev.evaluate(pred, truth)
     assert m.front_back_ok == 0.5  # 20 and 0 degrees within 90 of the truth, 100 and 170 not
     assert np.isclose(m.heading_deg, 60.0)  # the median of 0, 20, 100, 170
